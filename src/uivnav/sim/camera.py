@@ -1,0 +1,76 @@
+"""The forward camera: pinhole intrinsics and its mounting on the vehicle (DESIGN.md)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from uivnav.errors import UivnavError
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """BlueROV2 low-light USB camera by default: 160×120 px, 80°×64° FOV, tilted 30° down."""
+
+    width: int = 160
+    height: int = 120
+    hfov_deg: float = 80.0
+    vfov_deg: float = 64.0
+    tilt_down_deg: float = 30.0
+    max_range_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        if not (8 <= self.width <= 4096 and 8 <= self.height <= 4096):
+            raise UivnavError(f"camera size must be 8..4096 px, got {self.width}×{self.height}")
+        for name in ("hfov_deg", "vfov_deg"):
+            v = getattr(self, name)
+            if not 1.0 <= v <= 170.0:
+                raise UivnavError(f"camera {name} must be in [1, 170] degrees, got {v}")
+        if not -90.0 <= self.tilt_down_deg <= 90.0:
+            raise UivnavError(
+                f"camera tilt_down_deg must be in [-90, 90], got {self.tilt_down_deg}"
+            )
+        if self.max_range_m <= 0:
+            raise UivnavError(f"camera max_range_m must be positive, got {self.max_range_m}")
+
+    @property
+    def fx(self) -> float:
+        return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+    @property
+    def fy(self) -> float:
+        return (self.height / 2.0) / math.tan(math.radians(self.vfov_deg) / 2.0)
+
+    @property
+    def cx(self) -> float:
+        return self.width / 2.0
+
+    @property
+    def cy(self) -> float:
+        return self.height / 2.0
+
+    def pixel_rays(self) -> np.ndarray:
+        """Camera-frame ray per pixel centre, (H, W, 3), z-component 1 (x right, y down, z fwd)."""
+        u = (np.arange(self.width) + 0.5 - self.cx) / self.fx
+        v = (np.arange(self.height) + 0.5 - self.cy) / self.fy
+        uu, vv = np.meshgrid(u, v)
+        return np.stack([uu, vv, np.ones_like(uu)], axis=-1).astype(np.float32)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def camera_to_world(heading: float, pitch: float, tilt_down_deg: float) -> np.ndarray:
+    """Rotation (3×3) taking camera-frame vectors (x right, y down, z forward) to world ENU.
+
+    The optical axis points along the heading, pitched up by ``pitch - tilt`` radians.
+    """
+    elev = pitch - math.radians(tilt_down_deg)
+    ch, sh = math.cos(heading), math.sin(heading)
+    ce, se = math.cos(elev), math.sin(elev)
+    forward = np.array([ce * ch, ce * sh, se])
+    right = np.array([sh, -ch, 0.0])
+    down = np.cross(forward, right)  # forward × right points down for a right-handed camera
+    return np.stack([right, down, forward], axis=1)

@@ -1,0 +1,67 @@
+import math
+
+import numpy as np
+import pytest
+
+from uivnav.actions import Action
+from uivnav.sim.vehicle import Pose, VehicleConfig, altitude, start_pose, step
+
+CFG = VehicleConfig()
+
+
+def test_straight_step_moves_one_metre(half_ooi_site):
+    pose = start_pose(half_ooi_site)
+    r = step(half_ooi_site, pose, Action(3, 3), CFG)
+    assert not r.collided and not r.out_of_site
+    assert r.pose.x == pytest.approx(pose.x + 1.0)
+    assert r.pose.y == pytest.approx(pose.y)
+    assert r.distance_m == pytest.approx(1.0)
+
+
+def test_yaw_classes_turn_as_design_md_says(half_ooi_site):
+    pose = start_pose(half_ooi_site)
+    right = step(half_ooi_site, pose, Action(0, 3), CFG).pose
+    left = step(half_ooi_site, pose, Action(6, 3), CFG).pose
+    assert right.heading == pytest.approx(2 * math.pi - math.radians(15))  # clockwise
+    assert left.heading == pytest.approx(math.radians(15))
+    assert right.y < pose.y < left.y
+
+
+def test_pitch_is_clamped_and_changes_altitude(half_ooi_site):
+    pose = start_pose(half_ooi_site)
+    for _ in range(5):
+        pose = step(half_ooi_site, pose, Action(3, 0), CFG).pose  # 15° up each period
+    assert pose.pitch == pytest.approx(math.radians(CFG.max_pitch_deg))
+    assert altitude(half_ooi_site, pose) > 5.0
+
+
+def test_obstacle_collision_is_detected_and_stops(half_ooi_site):
+    pose = Pose(13.5, 2.0, 5.0, 0.0, 0.0)  # 0.5 m west of the obstacle block, which is 8 m tall
+    r = step(half_ooi_site, pose, Action(3, 3), CFG)
+    assert r.collided and not r.out_of_site
+    assert r.pose.x < 14.0
+
+
+def test_seabed_collision_when_diving(half_ooi_site):
+    pose = Pose(2.0, 2.0, 0.3, 0.0, math.radians(-30))
+    r = step(half_ooi_site, pose, Action(3, 3), CFG)
+    assert r.collided
+
+
+def test_leaving_the_site_is_reported(half_ooi_site):
+    r = step(half_ooi_site, Pose(19.6, 7.0, 5.0, 0.0, 0.0), Action(3, 3), CFG)
+    assert r.out_of_site and not r.collided
+    assert r.pose.x < half_ooi_site.width_m
+
+
+def test_step_is_deterministic(half_ooi_site):
+    a = step(half_ooi_site, start_pose(half_ooi_site), Action(1, 4), CFG)
+    b = step(half_ooi_site, start_pose(half_ooi_site), Action(1, 4), CFG)
+    np.testing.assert_array_equal(a.path, b.path)
+
+
+def test_bad_config_rejected():
+    from uivnav.errors import UivnavError
+
+    with pytest.raises(UivnavError, match="speed_mps"):
+        VehicleConfig(speed_mps=0)
