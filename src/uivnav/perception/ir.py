@@ -34,9 +34,10 @@ def colormap_lut(cmap: str = DEFAULT_CMAP) -> np.ndarray:
     grey = np.flatnonzero((lut[:, 0] == lut[:, 1]) & (lut[:, 1] == lut[:, 2]))
     if grey.size:
         i = int(grey[0])
+        rgb = tuple(int(v) for v in lut[i])
         raise UivnavError(
-            f"colormap {cmap!r} has grey entries (first at index {i}: {tuple(int(v) for v in lut[i])})"
-            "; OOI pixels would look like background — choose e.g. 'plasma' or 'viridis'"
+            f"colormap {cmap!r} has grey entries (first at index {i}: {rgb}); OOI pixels would "
+            "look like background — choose e.g. 'plasma' or 'viridis'"
         )
     lut.setflags(write=False)
     return lut

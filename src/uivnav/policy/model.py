@@ -14,113 +14,36 @@ decides pitch — instead of global pooling: a 1×1 conv reduces the feature map
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from uivnav.actions import N_CLASSES, ActionTable
+from uivnav.actions import N_CLASSES
 from uivnav.errors import UivnavError
-from uivnav.perception.ir import DEFAULT_CMAP
+from uivnav.policy.meta import (
+    BACKBONES,
+    CHECKPOINT_KIND,
+    CHECKPOINT_VERSION,
+    DEFAULT_BACKBONE,
+    IRSpec,
+    PolicyConfig,
+    PolicyMeta,
+)
 
-BACKBONES = ("small_cnn", "mobilenet_v3_small", "resnet18", "resnet50")
-DEFAULT_BACKBONE = "small_cnn"
-CHECKPOINT_KIND = "uivnav-policy"
-CHECKPOINT_VERSION = 1
-
-
-@dataclass(frozen=True)
-class PolicyConfig:
-    """Architecture and input of a policy network (everything needed to rebuild it)."""
-
-    backbone: str = DEFAULT_BACKBONE
-    height: int = 120
-    width: int = 160
-    mean: tuple[float, float, float] = (0.5, 0.5, 0.5)
-    std: tuple[float, float, float] = (0.25, 0.25, 0.25)
-    head_channels: int = 32
-    dropout: float = 0.2
-
-    def __post_init__(self) -> None:
-        if self.backbone not in BACKBONES:
-            raise UivnavError(f"unknown policy backbone {self.backbone!r}; choose from {BACKBONES}")
-        if not (16 <= self.height <= 1024 and 16 <= self.width <= 1024):
-            raise UivnavError(f"policy input must be 16..1024 px, got {self.width}×{self.height}")
-        object.__setattr__(self, "mean", tuple(float(v) for v in self.mean))
-        object.__setattr__(self, "std", tuple(float(v) for v in self.std))
-        if len(self.mean) != 3 or len(self.std) != 3 or min(self.std) <= 0:
-            raise UivnavError(f"mean/std need 3 values, std > 0; got {self.mean}, {self.std}")
-        if not 1 <= self.head_channels <= 512:
-            raise UivnavError(f"head_channels must be in 1..512, got {self.head_channels}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise UivnavError(f"dropout must be in [0, 1), got {self.dropout}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> PolicyConfig:
-        return cls(**d)
-
-
-@dataclass(frozen=True)
-class IRSpec:
-    """How the IR the policy sees is made (Algorithm 1): colormap and depth scale."""
-
-    cmap: str = DEFAULT_CMAP
-    max_depth_m: float = 20.0
-
-    def __post_init__(self) -> None:
-        if not self.max_depth_m > 0:
-            raise UivnavError(f"IR max_depth_m must be positive, got {self.max_depth_m!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
-class PolicyMeta:
-    """Everything a policy checkpoint (and its ONNX export) carries besides the weights."""
-
-    config: PolicyConfig = field(default_factory=PolicyConfig)
-    ir: IRSpec = field(default_factory=IRSpec)
-    actions: ActionTable = field(default_factory=ActionTable)
-    training: dict = field(default_factory=dict)
-    metrics: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        return {
-            "kind": CHECKPOINT_KIND,
-            "version": CHECKPOINT_VERSION,
-            "config": self.config.to_dict(),
-            "ir": self.ir.to_dict(),
-            "actions": self.actions.to_dict(),
-            "classes": {
-                "yaw": self.actions.yaw_labels(),
-                "pitch": self.actions.pitch_labels(),
-            },
-            "training": self.training,
-            "metrics": self.metrics,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict, source: str = "checkpoint") -> PolicyMeta:
-        if not isinstance(d, dict) or d.get("kind") != CHECKPOINT_KIND:
-            kind = d.get("kind") if isinstance(d, dict) else type(d).__name__
-            raise UivnavError(f"{source} is not a UIVNav policy (kind {kind!r})")
-        if d.get("version") != CHECKPOINT_VERSION:
-            raise UivnavError(f"{source}: unsupported policy format version {d.get('version')!r}")
-        try:
-            return cls(
-                PolicyConfig.from_dict(d["config"]),
-                IRSpec(**d["ir"]),
-                ActionTable(**d["actions"]),
-                dict(d.get("training", {})),
-                dict(d.get("metrics", {})),
-            )
-        except (KeyError, TypeError) as exc:
-            raise UivnavError(f"{source}: malformed policy metadata ({exc})") from exc
+__all__ = [
+    "BACKBONES",
+    "CHECKPOINT_KIND",
+    "CHECKPOINT_VERSION",
+    "DEFAULT_BACKBONE",
+    "IRSpec",
+    "PolicyConfig",
+    "PolicyMeta",
+    "PolicyNet",
+    "load_checkpoint",
+    "read_checkpoint",
+    "save_checkpoint",
+]
 
 
 def _conv(cin: int, cout: int, k: int, s: int) -> nn.Sequential:
@@ -156,7 +79,8 @@ class PolicyNet(nn.Module):
         )
         self.features = _features(config.backbone)
         with torch.no_grad():
-            fc = self.features(torch.zeros(1, 3, config.height, config.width))
+            fc = self.features.eval()(torch.zeros(1, 3, config.height, config.width))
+        self.features.train()
         self.reduce = nn.Sequential(
             nn.Conv2d(fc.shape[1], config.head_channels, 1), nn.ReLU(inplace=True), nn.Flatten(),
             nn.Dropout(config.dropout),

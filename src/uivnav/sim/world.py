@@ -63,7 +63,8 @@ class SiteMap:
             )
         if self.obstacle_height_m <= 0:
             raise UivnavError(
-                f"site {self.name!r}: obstacle_height_m must be positive, got {self.obstacle_height_m}"
+                f"site {self.name!r}: obstacle_height_m must be positive, "
+                f"got {self.obstacle_height_m}"
             )
         if self.water_depth_m <= 0:
             raise UivnavError(

@@ -1,0 +1,522 @@
+"""The deploy loop: camera frames → Navigator → PWM law → vehicle, at a fixed rate, failing safe.
+
+Hardware- and ROS-free: it talks to a :class:`~uivnav.deploy.sources.FrameSource`, anything
+with ``act(rgb) -> Action`` (the Navigator; ``last_ir`` is recorded when it has one) and a
+:class:`~uivnav.deploy.vehicle.VehicleInterface`. The MAVLink driver and the ROS 2 node are
+thin shells around it.
+
+Order of a run: connect the vehicle and open the source (unreachable → UivnavError), wait for a
+first frame and check its size (wrong → UivnavError), and only then set the mode and arm.
+Between ticks the loop polls at ``poll_hz`` so failsafes act at once, not at the next tick:
+
+- a frame older than ``frame_timeout_s`` (frozen or missing camera), a vehicle heartbeat older
+  than ``heartbeat_timeout_s``, a Navigator that raises, a source or link error → neutral PWM
+  (1500 µs) at once and a message; commands resume if the fault clears, and if it lasts
+  ``grace_s`` the vehicle is disarmed and the run ends;
+- Ctrl-C (SIGINT), SIGTERM or :meth:`DeployLoop.request_stop` → neutral at once, disarm after
+  ``grace_s`` (a second Ctrl-C disarms at once).
+
+Whatever happens, the ``finally`` path sends neutral, disarms and releases the RC override.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from uivnav.actions import HOLD, Action
+from uivnav.deploy.pwm import PwmCommand, PwmConfig, action_to_pwm
+from uivnav.deploy.sources import FrameSource, conform_frame
+from uivnav.deploy.vehicle import VehicleInterface
+from uivnav.errors import UivnavError
+
+log = logging.getLogger(__name__)
+
+_LEVELS = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
+DEFAULT_FRAME_SIZE = (160, 120)  # DESIGN.md camera; used when the navigator does not say
+
+
+class NavigatorLike(Protocol):
+    def act(self, rgb: np.ndarray) -> Action: ...
+
+
+class HoldNavigator:
+    """A constant navigator (always HOLD: straight, level) for testing the loop and the link
+    only; it does not navigate. ``uivnav deploy --navigator hold`` uses it."""
+
+    last_ir = None
+
+    def act(self, rgb: np.ndarray) -> Action:
+        return HOLD
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Rate, failsafe timeouts and run limits. ``rate_hz`` defaults to the paper's 0.5 Hz."""
+
+    rate_hz: float = 0.5
+    frame_timeout_s: float = 0.5
+    heartbeat_timeout_s: float = 3.0
+    grace_s: float = 3.0
+    first_frame_timeout_s: float = 10.0
+    poll_hz: float = 20.0
+    frame_size: tuple[int, int] | None = None
+    resize: bool = False
+    mode: str | None = "ALT_HOLD"
+    dry_run: bool = False
+    max_ticks: int | None = None
+    duration_s: float | None = None
+    pwm: PwmConfig = field(default_factory=PwmConfig)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 100):
+            raise UivnavError(f"rate must be in (0, 100] Hz, got {self.rate_hz!r}")
+        for name in ("frame_timeout_s", "heartbeat_timeout_s", "first_frame_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 < v <= 3600):
+                raise UivnavError(f"{name} must be in (0, 3600] s, got {v!r}")
+        if not (isinstance(self.grace_s, (int, float)) and 0 <= self.grace_s <= 60):
+            raise UivnavError(f"grace_s must be in [0, 60] s, got {self.grace_s!r}")
+        if not 1 <= self.poll_hz <= 1000:
+            raise UivnavError(f"poll_hz must be in [1, 1000], got {self.poll_hz!r}")
+        if self.frame_size is not None:
+            w, h = self.frame_size
+            if not (8 <= w <= 4096 and 8 <= h <= 4096):
+                raise UivnavError(f"frame_size must be 8..4096 px, got {self.frame_size!r}")
+        if self.max_ticks is not None and self.max_ticks < 1:
+            raise UivnavError(f"max_ticks must be at least 1, got {self.max_ticks!r}")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise UivnavError(f"duration_s must be positive, got {self.duration_s!r}")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """What one control tick did (also the MCAP ``/uivnav/tick`` message)."""
+
+    tick: int
+    t: float
+    state: str
+    yaw_class: int | None
+    pitch_class: int | None
+    pwm: dict
+    frame_age_s: float | None
+    heartbeat_age_s: float | None
+    armed: bool
+    mode: str
+    attitude: tuple | None
+    latency_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class Observer(Protocol):
+    def on_tick(self, record: TickRecord, frame: np.ndarray | None, ir) -> None: ...
+    def on_event(self, level: str, message: str) -> None: ...
+
+
+@dataclass
+class RunSummary:
+    """How a run ended: ``reason`` is done | source ended | interrupted | failsafe: …"""
+
+    reason: str
+    ticks: int
+    commands: int
+    failsafes: list[str]
+    duration_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.reason in ("done", "source ended")
+
+
+class RecorderObserver:
+    """Adapts :class:`uivnav.deploy.recording.Recorder` to the loop's observer interface."""
+
+    def __init__(self, recorder) -> None:
+        self.recorder = recorder
+
+    def on_tick(self, record: TickRecord, frame, ir) -> None:
+        self.recorder.tick(record.to_dict(), frame, ir)
+
+    def on_event(self, level: str, message: str) -> None:
+        self.recorder.event(level, message)
+
+
+class StatusLine:
+    """Live one-line status on a terminal (overwritten in place), plain lines otherwise."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def on_tick(self, r: TickRecord, frame, ir) -> None:
+        p = r.pwm
+        age = "-" if r.frame_age_s is None else f"{r.frame_age_s:.2f}s"
+        hb = "-" if r.heartbeat_age_s is None else f"{r.heartbeat_age_s:.1f}s"
+        act = "-" if r.yaw_class is None else f"{r.yaw_class}/{r.pitch_class}"
+        line = (
+            f"t={r.t:7.1f}s tick {r.tick:5d} {r.state:9s} yaw/pitch {act:3s} "
+            f"PWM P{p['pitch']} Y{p['yaw']} S{p['surge']} H{p['heave']} "
+            f"frame {age} hb {hb} {'ARMED' if r.armed else 'disarmed'} {r.mode}"
+        )
+        self.stream.write(("\r" + line + "\x1b[K") if self._tty else line + "\n")
+        self.stream.flush()
+
+    def on_event(self, level: str, message: str) -> None:
+        self.stream.write(("\n" if self._tty else "") + f"[{level}] {message}\n")
+        self.stream.flush()
+
+
+def navigator_frame_size(navigator) -> tuple[int, int]:
+    """(width, height) the navigator expects: its ``camera`` if it has one, else 160×120."""
+    cam = getattr(navigator, "camera", None)
+    if cam is not None and hasattr(cam, "width") and hasattr(cam, "height"):
+        return int(cam.width), int(cam.height)
+    return DEFAULT_FRAME_SIZE
+
+
+class DeployLoop:
+    """``DeployLoop(source, navigator, vehicle, config).run() -> RunSummary``."""
+
+    def __init__(
+        self,
+        source: FrameSource,
+        navigator: NavigatorLike,
+        vehicle: VehicleInterface,
+        config: LoopConfig | None = None,
+        observers: list[Observer] | tuple = (),
+    ) -> None:
+        self.source, self.navigator, self.vehicle = source, navigator, vehicle
+        self.config = config or LoopConfig()
+        self.observers = list(observers)
+        self.frame_size = self.config.frame_size or navigator_frame_size(navigator)
+        self._stop_reason: str | None = None
+        self._stop_event = threading.Event()
+        self._t0 = time.monotonic()
+        self._commanding = False
+        self.sent: list[tuple[float, PwmCommand]] = []
+        self.failsafes: list[str] = []
+
+    # --- public ---------------------------------------------------------------------------
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Stop from another thread (or a signal handler): neutral, then disarm after grace."""
+        self._stop_reason = reason
+        self._stop_event.set()
+
+    def run(self) -> RunSummary:
+        cfg = self.config
+        self._t0 = time.monotonic()
+        ticks = 0
+        reason = "done"
+        self.vehicle.connect()  # unreachable → UivnavError, nothing armed
+        try:
+            with self.source:
+                try:
+                    _, rgb = self._first_frame()
+                    conform_frame(rgb, *self.frame_size, cfg.resize)  # wrong size: error, unarmed
+                    self._commanding = True
+                    self._prepare_vehicle()
+                    ticks, reason = self._control()
+                except KeyboardInterrupt:
+                    reason = self._stop_reason or "interrupted"
+                    self._neutral(f"{reason}: neutral now, disarming after {cfg.grace_s:g} s")
+                    self._grace_then_disarm()
+                finally:
+                    if self._commanding:
+                        self._neutral_quiet()
+        finally:
+            if self._commanding and not cfg.dry_run:
+                self.vehicle.safe_shutdown()  # neutral, disarm if armed, release the override
+            self.vehicle.disconnect()
+        summary = RunSummary(
+            reason, ticks, len(self.sent), list(self.failsafes), time.monotonic() - self._t0
+        )
+        self._event("info", f"run ended: {reason} after {ticks} ticks")
+        return summary
+
+    # --- phases ---------------------------------------------------------------------------
+    def _first_frame(self) -> tuple[float, np.ndarray]:
+        deadline = time.monotonic() + self.config.first_frame_timeout_s
+        while time.monotonic() < deadline:
+            frame = self.source.read()
+            if frame is not None:
+                return frame
+            if self.source.finished:
+                break
+            time.sleep(0.02)
+        raise UivnavError(
+            f"no frame from the {self.source.name} source within "
+            f"{self.config.first_frame_timeout_s:g} s; nothing was armed"
+            + (f" ({self.source.error})" if getattr(self.source, "error", "") else "")
+        )
+
+    def _prepare_vehicle(self) -> None:
+        cfg = self.config
+        if cfg.dry_run:
+            self._event("info", "dry run: commands are logged, never sent; vehicle not armed")
+            return
+        st = self.vehicle.status()
+        if st.heartbeat_age_s > cfg.heartbeat_timeout_s:
+            raise UivnavError(f"vehicle heartbeat is {st.heartbeat_age_s:.1f} s old; not arming")
+        if cfg.mode:
+            self.vehicle.set_mode(cfg.mode)
+        self.vehicle.neutral()
+        self.vehicle.arm()
+        self._event("info", f"armed in {cfg.mode or st.mode}; running at {cfg.rate_hz:g} Hz")
+
+    def _control(self) -> tuple[int, str]:
+        cfg = self.config
+        installed = self._install_sigterm()
+        tick = 0
+        next_tick = time.monotonic()
+        fault: str | None = None
+        fault_since = 0.0
+        tick_error: str | None = None
+        try:
+            while True:
+                now = time.monotonic()
+                if self._stop_event.is_set():
+                    raise KeyboardInterrupt
+                if cfg.max_ticks is not None and tick >= cfg.max_ticks and now >= next_tick:
+                    return tick, "done"  # the last command has had its full period
+                if cfg.duration_s is not None and now - self._t0 >= cfg.duration_s:
+                    return tick, "done"
+                frame, source_fault = self._read()
+                if self.source.finished:
+                    return tick, "source ended"
+                status = self.vehicle.status()
+                current = source_fault or self._check(now, frame, status) or tick_error
+                if current and not fault:
+                    fault, fault_since = current, now
+                    self._neutral(f"failsafe: {current} → neutral PWM")
+                    self.failsafes.append(current)
+                elif current and fault and current != fault:
+                    fault = current
+                    self._event("warning", f"failsafe continues: {current}")
+                elif not current and fault:
+                    self._event("info", f"recovered from: {fault}")
+                    fault = None
+                if fault and now - fault_since >= cfg.grace_s:
+                    self._event("error", f"{fault} for {cfg.grace_s:g} s: disarming")
+                    self._disarm()
+                    return tick, f"failsafe: {fault}"
+                if now >= next_tick:
+                    next_tick = max(next_tick + cfg.period_s, now)
+                    tick_error = self._tick(tick, now, frame, status, fault, tick_error)
+                    if tick_error and not fault:
+                        fault, fault_since = tick_error, now
+                        self.failsafes.append(tick_error)
+                    tick += 1
+                wait = min(next_tick, time.monotonic() + 1.0 / cfg.poll_hz) - time.monotonic()
+                self._stop_event.wait(max(0.0, wait))
+        finally:
+            if installed is not None:
+                signal.signal(signal.SIGTERM, installed)
+
+    def _tick(self, tick, now, frame, status, fault, tick_error) -> str | None:
+        """One control tick. Returns the Navigator / link error text, or None when it acted."""
+        cfg = self.config
+        action: Action | None = None
+        ir = None
+        rgb = None
+        error = tick_error
+        t_start = time.monotonic()
+        if frame is not None and (fault is None or fault == tick_error):
+            try:
+                rgb = conform_frame(frame[1], *self.frame_size, cfg.resize)
+                action = self.navigator.act(rgb)
+                if not isinstance(action, Action):
+                    raise UivnavError(f"navigator returned {action!r}, not an Action")
+                ir = getattr(self.navigator, "last_ir", None)
+                error = None
+            except Exception as exc:  # any navigator failure must end in neutral
+                error = f"navigator error: {type(exc).__name__}: {exc}"
+                self._neutral(f"failsafe: {error} → neutral PWM")
+                action = None
+        if action is not None:
+            pwm = action_to_pwm(action, cfg.pwm)
+            try:
+                self._send(pwm)
+                state = "dry-run" if cfg.dry_run else "running"
+            except Exception as exc:  # a broken link is a failsafe, not a crash
+                error = f"vehicle link error: {type(exc).__name__}: {exc}"
+                self._neutral(f"failsafe: {error} → neutral PWM")
+                pwm, state = PwmCommand.neutral(), "failsafe"
+        else:
+            pwm = PwmCommand.neutral()
+            state = "failsafe"
+        frame_age = None if frame is None else now - frame[0]
+        hb_age = status.heartbeat_age_s
+        record = TickRecord(
+            tick=tick,
+            t=now - self._t0,
+            state=state,
+            yaw_class=None if action is None else action.yaw_class,
+            pitch_class=None if action is None else action.pitch_class,
+            pwm=pwm.as_dict(),
+            frame_age_s=frame_age,
+            heartbeat_age_s=hb_age if math.isfinite(hb_age) else None,
+            armed=status.armed,
+            mode=status.mode,
+            attitude=status.attitude,
+            latency_s=time.monotonic() - t_start,
+        )
+        for obs in self.observers:
+            obs.on_tick(record, rgb, ir)
+        return error
+
+    # --- helpers --------------------------------------------------------------------------
+    def _read(self) -> tuple[tuple[float, np.ndarray] | None, str | None]:
+        try:
+            return self.source.read(), None
+        except Exception as exc:  # a broken camera is a failsafe, not a crash
+            return None, f"frame source error: {exc}"
+
+    def _check(self, now: float, frame, status) -> str | None:
+        cfg = self.config
+        if frame is None:
+            return "no camera frame"
+        age = now - frame[0]
+        if age > cfg.frame_timeout_s:
+            return f"camera frame is {age:.2f} s old (timeout {cfg.frame_timeout_s:g} s)"
+        if not cfg.dry_run and status.heartbeat_age_s > cfg.heartbeat_timeout_s:
+            return (
+                f"vehicle heartbeat lost ({status.heartbeat_age_s:.1f} s, "
+                f"timeout {cfg.heartbeat_timeout_s:g} s)"
+            )
+        return None
+
+    def _send(self, pwm: PwmCommand) -> None:
+        self.sent.append((time.monotonic(), pwm))
+        if not self.config.dry_run:
+            self.vehicle.send_pwm(pwm)
+
+    def _neutral(self, message: str) -> None:
+        self._event("warning", message)
+        self._neutral_quiet()
+
+    def _neutral_quiet(self) -> None:
+        try:
+            self._send(PwmCommand.neutral())
+        except Exception as exc:  # keep going: disarm and release still follow
+            log.error("sending neutral PWM failed: %s", exc)
+
+    def _disarm(self) -> None:
+        if self.config.dry_run:
+            return
+        try:
+            self.vehicle.disarm()
+            self._event("info", "disarmed")
+        except Exception as exc:
+            self._event("error", f"disarm failed: {exc}")
+
+    def _grace_then_disarm(self) -> None:
+        try:
+            time.sleep(self.config.grace_s)
+        except KeyboardInterrupt:
+            self._event("warning", "second Ctrl-C: disarming now")
+        self._disarm()
+
+    def _install_sigterm(self):
+        if threading.current_thread() is not threading.main_thread():
+            return None
+
+        def handler(signum, frame):
+            self.request_stop("SIGTERM")
+
+        return signal.signal(signal.SIGTERM, handler)
+
+    def _event(self, level: str, message: str) -> None:
+        log.log(_LEVELS.get(level, logging.INFO), message)
+        for obs in self.observers:
+            obs.on_event(level, message)
+
+
+# --- the `uivnav deploy` entry point ---------------------------------------------------------
+
+NAVIGATORS = ("default", "hold")
+
+
+@dataclass(frozen=True)
+class DeployConfig:
+    """``uivnav deploy``: frame source and vehicle specs, navigator, recording, loop settings."""
+
+    source: str
+    vehicle: str = "dry-run"
+    navigator: str = "default"
+    record: str | None = None
+    record_camera: bool = True
+    status_line: bool = True
+    connect_timeout_s: float = 10.0
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+    def __post_init__(self) -> None:
+        if self.navigator not in NAVIGATORS:
+            raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {self.navigator!r}")
+        if not (self.vehicle == "dry-run" or self.vehicle.startswith("mavlink:")):
+            raise UivnavError(
+                f"vehicle {self.vehicle!r} must be 'dry-run' or 'mavlink:CONNECTION' "
+                "(e.g. mavlink:udpin:0.0.0.0:14550)"
+            )
+
+
+def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 10.0):
+    """``dry-run`` → :class:`DryRunVehicle`; ``mavlink:CONN`` → an ArduSub driver."""
+    from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
+    from uivnav.deploy.vehicle import DryRunVehicle
+
+    if spec == "dry-run":
+        return DryRunVehicle(mode=mode or "ALT_HOLD")
+    if spec.startswith("mavlink:"):
+        return MavlinkVehicle(
+            MavlinkConfig(
+                connection=spec[len("mavlink:") :],
+                mode=mode or "ALT_HOLD",
+                connect_timeout_s=connect_timeout_s,
+            )
+        )
+    raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
+
+
+def make_navigator(name: str):
+    """``default``: the shipped Navigator; ``hold``: :class:`HoldNavigator` (testing only)."""
+    if name == "hold":
+        return HoldNavigator()
+    if name == "default":
+        try:
+            from uivnav.policy.navigator import Navigator
+        except ImportError as exc:
+            raise UivnavError(f"the Navigator is not available ({exc})") from None
+        return Navigator.default()
+    raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
+
+
+def deploy(cfg: DeployConfig) -> RunSummary:
+    """Build source, navigator, vehicle and recorder from ``cfg`` and run the loop."""
+    from contextlib import ExitStack
+
+    from uivnav.deploy.recording import Recorder
+    from uivnav.deploy.sources import make_source
+
+    source = make_source(cfg.source, fps=cfg.loop.rate_hz)
+    vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
+    navigator = make_navigator(cfg.navigator)
+    with ExitStack() as stack:
+        observers: list = [StatusLine()] if cfg.status_line else []
+        if cfg.record:
+            rec = stack.enter_context(Recorder(cfg.record, record_camera=cfg.record_camera))
+            observers.append(RecorderObserver(rec))
+        return DeployLoop(source, navigator, vehicle, cfg.loop, observers).run()

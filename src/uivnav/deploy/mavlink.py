@@ -1,0 +1,312 @@
+"""ArduSub over MAVLink (pymavlink): heartbeat, mode, arm/disarm and RC_CHANNELS_OVERRIDE.
+
+ArduSub RC input channels (1-based), as documented by ArduSub ("RC input and output",
+https://www.ardusub.com/developers/rc-input-and-output.html) and ArduPilot's Sub docs
+("Default Sub Hardware Configuration → MAVLink Overrides", ardupilot.org/sub/docs/
+sub-hardware.html, which lists the same map 0-based): 1 pitch, 2 roll, 3 throttle (heave),
+4 yaw, 5 forward (surge), 6 lateral, 7 camera pan, 8 camera tilt, 9 lights 1, 10 lights 2,
+11 video switch. The RCMAP_* parameters can move them; :data:`ARDUSUB_CHANNELS` is the default.
+
+RC_CHANNELS_OVERRIDE semantics for channels 1–8 (MAVLink common.xml): UINT16_MAX (65535)
+means "ignore this field" and 0 means "release this channel back to the RC radio". We command
+pitch, yaw, surge and heave with the PWM law, hold roll and lateral at 1500 µs, leave camera
+channels 7–8 alone (65535), and on :meth:`MavlinkVehicle.release` send 0 on the channels we
+command, so nothing of ours keeps overriding the pilot.
+
+The held override is re-sent at ``override_hz`` (ArduSub treats pilot input as lost after its
+FS_PILOT_TIMEOUT without any), and our own GCS heartbeat goes out at ``gcs_heartbeat_hz``; both
+from one I/O thread that also reads the vehicle's HEARTBEAT, ATTITUDE and LOCAL_POSITION_NED.
+BlueOS forwards MAVLink to the topside on UDP 14550 by default, hence the default connection
+``udpin:0.0.0.0:14550`` (add a BlueOS endpoint on another port to run alongside QGC).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+from uivnav.deploy.pwm import PWM_NEUTRAL, PwmCommand
+from uivnav.deploy.vehicle import VehicleInterface, VehicleStatus
+from uivnav.errors import UivnavError
+
+log = logging.getLogger(__name__)
+
+ARDUSUB_CHANNELS = {"pitch": 1, "roll": 2, "heave": 3, "yaw": 4, "surge": 5, "lateral": 6}
+"""Default ArduSub RC input channel (1-based) of each motion axis (see the module docstring)."""
+CHANNEL_IGNORE = 65535
+CHANNEL_RELEASE = 0
+N_OVERRIDE_CHANNELS = 8
+_CMD_ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM
+_CMD_SET_MODE = 176  # MAV_CMD_DO_SET_MODE
+_ACK_OK = (0, 5)  # MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS
+CONNECTION_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "COM")
+
+
+def override_channels(pwm: PwmCommand) -> list[int]:
+    """RC_CHANNELS_OVERRIDE values chan1..chan8 for one PWM command (ArduSub map)."""
+    values = [CHANNEL_IGNORE] * N_OVERRIDE_CHANNELS
+    for axis, ch in ARDUSUB_CHANNELS.items():
+        values[ch - 1] = pwm.as_dict().get(axis, PWM_NEUTRAL)
+    return values
+
+
+def release_channels() -> list[int]:
+    """chan1..chan8 that give our axes back to the pilot and leave the others untouched."""
+    values = [CHANNEL_IGNORE] * N_OVERRIDE_CHANNELS
+    for ch in ARDUSUB_CHANNELS.values():
+        values[ch - 1] = CHANNEL_RELEASE
+    return values
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """Where the autopilot is and how we talk to it. Defaults fit a BlueROV2 behind BlueOS."""
+
+    connection: str = "udpin:0.0.0.0:14550"
+    mode: str = "ALT_HOLD"
+    connect_timeout_s: float = 10.0
+    command_timeout_s: float = 3.0
+    gcs_heartbeat_hz: float = 1.0
+    override_hz: float = 5.0
+    source_system: int = 255
+    source_component: int = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.connection, str) or not self.connection.startswith(
+            CONNECTION_PREFIXES
+        ):
+            raise UivnavError(
+                f"MAVLink connection {self.connection!r} must start with one of "
+                f"{', '.join(CONNECTION_PREFIXES)} (e.g. udpin:0.0.0.0:14550)"
+            )
+        for name in ("connect_timeout_s", "command_timeout_s", "gcs_heartbeat_hz", "override_hz"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value <= 600):
+                raise UivnavError(f"MAVLink {name} must be in (0, 600], got {value!r}")
+        if not 1 <= self.source_system <= 255:
+            raise UivnavError(f"MAVLink source_system must be 1..255, got {self.source_system}")
+
+
+class MavlinkVehicle(VehicleInterface):
+    """An ArduSub vehicle over pymavlink; thread-safe (one lock guards the connection)."""
+
+    name = "mavlink"
+
+    def __init__(self, config: MavlinkConfig | None = None) -> None:
+        self.config = config or MavlinkConfig()
+        self._conn = None
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._override: list[int] | None = None
+        self._last_hb: float | None = None
+        self._armed = False
+        self._mode = ""
+        self._custom_mode: int | None = None
+        self._attitude: tuple[float, float, float] | None = None
+        self._position: tuple[float, float, float] | None = None
+        self._message = ""
+        self._acks: dict[int, int] = {}
+
+    # --- link -----------------------------------------------------------------------------
+    def connect(self) -> None:
+        from pymavlink import mavutil
+
+        cfg = self.config
+        try:
+            conn = mavutil.mavlink_connection(
+                cfg.connection,
+                source_system=cfg.source_system,
+                source_component=cfg.source_component,
+                autoreconnect=False,
+                retries=0,  # one TCP attempt: a refused connection fails at once
+            )
+        except (OSError, ValueError, socket.gaierror) as exc:
+            raise UivnavError(f"cannot open MAVLink connection {cfg.connection!r}: {exc}") from None
+        self._conn = conn
+        deadline = time.monotonic() + cfg.connect_timeout_s
+        hb = None
+        while time.monotonic() < deadline and hb is None:
+            self._send_gcs_heartbeat()  # a udpout/tcp autopilot learns our address from it
+            hb = self._wait_vehicle_heartbeat(min(0.5, max(0.0, deadline - time.monotonic())))
+        if hb is None:
+            self.disconnect()
+            raise UivnavError(
+                f"no vehicle heartbeat on {cfg.connection!r} within {cfg.connect_timeout_s:g} s "
+                "(is the autopilot running and sending to this address?)"
+            )
+        conn.target_system = hb.get_srcSystem()
+        conn.target_component = hb.get_srcComponent()
+        self._on_message(hb)
+        log.info(
+            "MAVLink: vehicle %d/%d on %s, mode %s",
+            conn.target_system,
+            conn.target_component,
+            cfg.connection,
+            self._mode,
+        )
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
+        self._thread.start()
+
+    def disconnect(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+
+    # --- commands -------------------------------------------------------------------------
+    def set_mode(self, mode: str) -> None:
+        conn = self._require()
+        mapping = conn.mode_mapping() or {}
+        if mode not in mapping:
+            raise UivnavError(
+                f"unknown flight mode {mode!r} for this vehicle; "
+                f"known: {', '.join(sorted(mapping))}"
+            )
+        number = mapping[mode]
+        self._command(
+            lambda: conn.set_mode(number),
+            _CMD_SET_MODE,
+            f"mode {mode}",
+            lambda: self._custom_mode == number,
+        )
+
+    def arm(self) -> None:
+        conn = self._require()
+        self._command(conn.arducopter_arm, _CMD_ARM, "arming", lambda: self._armed)
+
+    def disarm(self) -> None:
+        conn = self._require()
+        self._command(conn.arducopter_disarm, _CMD_ARM, "disarming", lambda: not self._armed)
+
+    def send_pwm(self, pwm: PwmCommand) -> None:
+        channels = override_channels(pwm)
+        with self._lock:
+            self._override = channels
+            self._send_override(channels)
+
+    def release(self) -> None:
+        with self._lock:
+            if self._conn is None:
+                return
+            self._override = None
+            self._send_override(release_channels())
+
+    def status(self) -> VehicleStatus:
+        with self._lock:
+            age = math.inf if self._last_hb is None else time.monotonic() - self._last_hb
+            return VehicleStatus(
+                connected=self._conn is not None,
+                heartbeat_age_s=age,
+                armed=self._armed,
+                mode=self._mode,
+                attitude=self._attitude,
+                position=self._position,
+                message=self._message,
+            )
+
+    # --- internals ------------------------------------------------------------------------
+    def _require(self):
+        if self._conn is None:
+            raise UivnavError("the MAVLink vehicle is not connected")
+        return self._conn
+
+    def _command(self, send, command_id: int, what: str, confirmed) -> None:
+        """Send a command, then wait until a heartbeat confirms it or an ACK refuses it."""
+        with self._lock:
+            self._acks.pop(command_id, None)
+            send()
+        deadline = time.monotonic() + self.config.command_timeout_s
+        while time.monotonic() < deadline:
+            if confirmed():
+                return
+            result = self._acks.get(command_id)
+            if result is not None and result not in _ACK_OK:
+                raise UivnavError(
+                    f"vehicle refused {what} (MAV_RESULT {result})"
+                    + (f": {self._message}" if self._message else "")
+                )
+            time.sleep(0.02)
+        raise UivnavError(
+            f"vehicle did not confirm {what} within {self.config.command_timeout_s:g} s"
+            + (f" (last message: {self._message})" if self._message else "")
+        )
+
+    def _wait_vehicle_heartbeat(self, timeout: float):
+        deadline = time.monotonic() + timeout
+        while True:
+            msg = self._conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
+            if msg is not None and self._conn.probably_vehicle_heartbeat(msg):
+                return msg
+            if time.monotonic() >= deadline:
+                return None
+
+    def _send_gcs_heartbeat(self) -> None:
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        self._conn.mav.heartbeat_send(
+            m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE
+        )
+
+    def _send_override(self, channels: list[int]) -> None:
+        conn = self._conn
+        if conn is None:
+            return
+        conn.mav.rc_channels_override_send(conn.target_system, conn.target_component, *channels)
+
+    def _io_loop(self) -> None:
+        next_hb = next_override = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            with self._lock:
+                if self._conn is None:
+                    return
+                try:
+                    for _ in range(200):
+                        msg = self._conn.recv_match(blocking=False)
+                        if msg is None:
+                            break
+                        self._on_message(msg)
+                    if now >= next_hb:
+                        self._send_gcs_heartbeat()
+                        next_hb = now + 1.0 / self.config.gcs_heartbeat_hz
+                    if self._override is not None and now >= next_override:
+                        self._send_override(self._override)
+                        next_override = now + 1.0 / self.config.override_hz
+                except OSError as exc:
+                    self._message = f"link error: {exc}"
+            self._stop.wait(0.02)
+
+    def _on_message(self, msg) -> None:
+        from pymavlink import mavutil
+
+        kind = msg.get_type()
+        target = getattr(self._conn, "target_system", 0)
+        if target and msg.get_srcSystem() != target:
+            return
+        if kind == "HEARTBEAT":
+            if not self._conn.probably_vehicle_heartbeat(msg):
+                return
+            self._last_hb = time.monotonic()
+            self._armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self._custom_mode = int(msg.custom_mode)
+            self._mode = mavutil.mode_string_v10(msg)
+        elif kind == "ATTITUDE":
+            self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+        elif kind == "LOCAL_POSITION_NED":
+            self._position = (float(msg.x), float(msg.y), float(msg.z))
+        elif kind == "STATUSTEXT":
+            self._message = str(msg.text)
+            log.info("vehicle says: %s", self._message)
+        elif kind == "COMMAND_ACK":
+            self._acks[int(msg.command)] = int(msg.result)

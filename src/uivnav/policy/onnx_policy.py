@@ -1,0 +1,109 @@
+"""ONNX export of the policy and an ONNX Runtime session that carries the checkpoint metadata.
+
+The exported graph takes ``ir``: ``uint8 (N, H, W, 3)`` (normalisation inside) and returns
+``yaw_logits`` and ``pitch_logits`` ``(N, 7)``. The model's ``metadata_props`` hold the
+checkpoint metadata as JSON under the key ``uivnav``, so a session rebuilds IR settings and
+the class-to-angle table from the ``.onnx`` file alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from uivnav.errors import UivnavError
+from uivnav.policy.meta import PolicyMeta
+
+META_KEY = "uivnav"
+INPUT, OUTPUTS = "ir", ("yaw_logits", "pitch_logits")
+
+
+def export_onnx(model, meta: PolicyMeta, path: str | Path) -> Path:
+    """Write a :class:`~uivnav.policy.model.PolicyNet` as ONNX (dynamic batch, opset 17) with
+    ``meta`` attached, atomically."""
+    import onnx
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cfg = model.config
+    was_training = model.training
+    model = model.eval().cpu()
+    dummy = torch.zeros(1, cfg.height, cfg.width, 3, dtype=torch.uint8)
+    tmp = path.with_name(path.name + ".tmp")
+    with warnings.catch_warnings():
+        # the TorchScript exporter: a single self-contained file, exported in ~1 s
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            model,
+            (dummy,),
+            str(tmp),
+            dynamo=False,
+            opset_version=17,
+            input_names=[INPUT],
+            output_names=list(OUTPUTS),
+            dynamic_axes={INPUT: {0: "batch"}, **{o: {0: "batch"} for o in OUTPUTS}},
+        )
+    model.train(was_training)
+    proto = onnx.load(str(tmp))
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = META_KEY, json.dumps(meta.to_dict())
+    onnx.save(proto, str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+class PolicySession:
+    """ONNX Runtime inference on IR frames; ``meta`` is the checkpoint's metadata."""
+
+    def __init__(self, path: str | Path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise UivnavError(f"policy model {str(path)!r} does not exist")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise UivnavError(f"{str(path)!r} is not a loadable ONNX model ({exc})") from exc
+        props = self.session.get_modelmeta().custom_metadata_map
+        if META_KEY not in props:
+            raise UivnavError(f"{str(path)!r} is an ONNX model without UIVNav policy metadata")
+        self.meta = PolicyMeta.from_dict(json.loads(props[META_KEY]), source=repr(str(path)))
+        self.path = path
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(height, width) of the IR the model takes."""
+        return self.meta.config.height, self.meta.config.width
+
+    def logits(self, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``uint8 (H, W, 3)`` or ``(N, H, W, 3)`` IR → yaw and pitch logits ``(N, 7)``."""
+        ir = np.asarray(ir)
+        if ir.ndim == 3:
+            ir = ir[None]
+        h, w = self.input_size
+        if ir.dtype != np.uint8 or ir.ndim != 4 or ir.shape[1:] != (h, w, 3):
+            raise UivnavError(
+                f"policy input must be uint8 (N, {h}, {w}, 3), got {ir.dtype} {ir.shape}"
+            )
+        yaw, pitch = self.session.run(list(OUTPUTS), {INPUT: np.ascontiguousarray(ir)})
+        return yaw, pitch
+
+    def probs(self, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Softmax class probabilities per axis, ``(N, 7)`` each."""
+        return tuple(softmax(z) for z in self.logits(ir))
+
+
+def softmax(z: np.ndarray) -> np.ndarray:
+    z = z - z.max(axis=-1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=-1, keepdims=True)

@@ -1,0 +1,326 @@
+"""Behaviour cloning: train the policy on labelled IR frames (Adam, lr 1e-3, batch 32).
+
+Output folder: ``checkpoints/epoch_NNN.pt`` after every epoch (weights + optimizer, for
+``resume``), ``policy.pt`` (the epoch with the best mean exact validation accuracy),
+``policy.onnx`` (its export), ``history.csv``, ``metrics.json`` and one confusion-matrix PNG
+per axis. Epoch ``e`` shuffles, flips and drops out with seeds derived from ``(seed, e)``, so a
+resumed run ends with the same weights as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm import tqdm
+
+from uivnav.actions import N_CLASSES, ActionTable
+from uivnav.errors import UivnavError
+from uivnav.policy.data import PolicyData, flip_batch, load_dataset, split
+from uivnav.policy.loss import LossConfig, policy_loss
+from uivnav.policy.model import (
+    BACKBONES,
+    DEFAULT_BACKBONE,
+    IRSpec,
+    PolicyConfig,
+    PolicyMeta,
+    PolicyNet,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
+
+PROFILES = {
+    "tiny": {"backbone": "small_cnn", "epochs": 2},
+    "quick": {"backbone": DEFAULT_BACKBONE, "epochs": 15},
+    "paper": {"backbone": "resnet50", "epochs": 100},
+}
+
+
+@dataclass
+class TrainConfig:
+    """Behaviour-cloning run. ``backbone``/``epochs`` of None take the profile's value."""
+
+    dataset: str
+    out: str = "runs/policy"
+    profile: str = "quick"
+    backbone: str | None = None
+    epochs: int | None = None
+    batch_size: int = 32
+    lr: float = 1e-3
+    device: str = "cpu"
+    seed: int = 0
+    val_fraction: float = 0.25
+    flip: bool = True
+    bf16: bool = False
+    resume: bool = False
+    init: str | None = None
+    annotator: str | None = None
+    loss: LossConfig = field(default_factory=LossConfig)
+    ir: IRSpec = field(default_factory=IRSpec)
+    actions: ActionTable = field(default_factory=ActionTable)
+    threads: int | None = None
+    command: str = ""
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
+        preset = PROFILES[self.profile]
+        if self.backbone is None:
+            self.backbone = preset["backbone"]
+        if self.epochs is None:
+            self.epochs = preset["epochs"]
+        if self.backbone not in BACKBONES:
+            raise UivnavError(f"unknown policy backbone {self.backbone!r}; choose from {BACKBONES}")
+        if not 1 <= self.epochs <= 10000:
+            raise UivnavError(f"epochs must be in 1..10000, got {self.epochs}")
+        if not 1 <= self.batch_size <= 4096:
+            raise UivnavError(f"batch_size must be in 1..4096, got {self.batch_size}")
+        if not 0 < self.lr < 1:
+            raise UivnavError(f"lr must be in (0, 1), got {self.lr}")
+        if not 0 < self.val_fraction < 1:
+            raise UivnavError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if self.device not in ("cpu", "cuda"):
+            raise UivnavError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise UivnavError("device 'cuda' requested but no CUDA GPU is available")
+        if self.threads is not None and not 1 <= self.threads <= 256:
+            raise UivnavError(f"threads must be in 1..256, got {self.threads}")
+        if self.resume and self.init:
+            raise UivnavError("use either resume (continue this run) or init (fine-tune), not both")
+
+
+@dataclass
+class TrainResult:
+    policy_path: Path
+    onnx_path: Path
+    metrics: dict
+    history: list[dict]
+
+
+def evaluate(model: PolicyNet, data: PolicyData, loss_cfg: LossConfig, device: str) -> dict:
+    """Validation loss and per-axis accuracy (exact and within ±1 class), plus predictions."""
+    model.eval()
+    preds = {"yaw": [], "pitch": []}
+    total, n = 0.0, len(data)
+    with torch.no_grad():
+        for i in range(0, n, 256):
+            x = torch.from_numpy(data.ir[i : i + 256]).to(device)
+            yl, pl = model(x)
+            y = torch.from_numpy(data.yaw[i : i + 256]).to(device)
+            p = torch.from_numpy(data.pitch[i : i + 256]).to(device)
+            total += float(policy_loss(yl, pl, y, p, loss_cfg)) * len(y)
+            preds["yaw"].append(yl.argmax(1).cpu().numpy())
+            preds["pitch"].append(pl.argmax(1).cpu().numpy())
+    out = {"val_loss": total / n}
+    for axis, truth in (("yaw", data.yaw), ("pitch", data.pitch)):
+        pred = np.concatenate(preds[axis])
+        out[f"{axis}_exact"] = float((pred == truth).mean())
+        out[f"{axis}_within1"] = float((np.abs(pred - truth) <= 1).mean())
+        out[f"_{axis}_pred"] = pred
+    return out
+
+
+def confusion(truth: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """Counts ``[true class, predicted class]``."""
+    m = np.zeros((N_CLASSES, N_CLASSES), np.int64)
+    np.add.at(m, (truth, pred), 1)
+    return m
+
+
+def save_confusion_png(path: Path, matrix: np.ndarray, labels: list[str], title: str) -> None:
+    """Row-normalised confusion matrix with counts, written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = matrix.sum(1, keepdims=True)
+    frac = np.divide(matrix, rows, out=np.zeros(matrix.shape), where=rows > 0)
+    fig, ax = plt.subplots(figsize=(5.2, 4.6), dpi=110)
+    im = ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
+    for (r, c), v in np.ndenumerate(matrix):
+        ax.text(c, r, str(v), ha="center", va="center", fontsize=7,
+                color="white" if frac[r, c] > 0.5 else "black")  # fmt: skip
+    ax.set_xticks(range(N_CLASSES), labels, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(N_CLASSES), labels, fontsize=8)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("label")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.046, label="share of row")
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _latest_epoch(ckpt_dir: Path) -> Path | None:
+    found = sorted(ckpt_dir.glob("epoch_*.pt"))
+    return found[-1] if found else None
+
+
+def train_policy(cfg: TrainConfig) -> TrainResult:
+    """Run behaviour cloning; returns the best checkpoint, its ONNX export and metrics."""
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out)
+    ckpt_dir = out / "checkpoints"
+    start_epoch, history, best, payload, source = 0, [], None, None, None
+    if cfg.resume:
+        source = _latest_epoch(ckpt_dir)
+        if source is None:
+            raise UivnavError(f"nothing to resume: {str(ckpt_dir)!r} holds no epoch checkpoints")
+        payload = read_checkpoint(source)
+        start_epoch = int(payload["epoch"])
+        history = list(payload.get("history", []))
+        best = payload.get("best")
+    elif cfg.init:
+        source = Path(cfg.init)
+    if source is not None:
+        model, src_meta = load_checkpoint(source)
+        ir_spec, actions = src_meta.ir, src_meta.actions
+        if cfg.resume and src_meta.config.backbone != cfg.backbone:
+            raise UivnavError(
+                f"cannot resume {str(source)!r}: it is a {src_meta.config.backbone} policy, "
+                f"this run asks for {cfg.backbone}"
+            )
+    else:
+        ir_spec, actions = cfg.ir, cfg.actions
+    data = load_dataset(cfg.dataset, ir_spec, cfg.annotator, progress=cfg.progress)
+    train, val = (
+        data.subset(i) for i in split(data, cfg.val_fraction, np.random.default_rng(cfg.seed))
+    )
+    h, w = data.ir.shape[1:3]
+    if source is None:
+        torch.manual_seed(cfg.seed)
+        model = PolicyNet(PolicyConfig(backbone=cfg.backbone, height=h, width=w))
+    elif (model.config.height, model.config.width) != (h, w):
+        raise UivnavError(
+            f"{str(source)!r} takes {model.config.width}×{model.config.height} IR, the dataset "
+            f"has {w}×{h}"
+        )
+    device = cfg.device
+    model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    if payload is not None:
+        opt.load_state_dict(payload["optimizer"])
+
+    n_val_groups = len(np.unique(val.groups))
+    training = {
+        "command": cfg.command,
+        "dataset": str(cfg.dataset),
+        "data": {"train_frames": len(train), "val_frames": len(val), "val_groups": n_val_groups},
+        "profile": cfg.profile,
+        "epochs": cfg.epochs,
+        "batch_size": cfg.batch_size,
+        "lr": cfg.lr,
+        "optimizer": "adam",
+        "flip": cfg.flip,
+        "bf16": cfg.bf16,
+        "seed": cfg.seed,
+        "init": cfg.init,
+        "annotator": cfg.annotator,
+        "loss": cfg.loss.to_dict(),
+    }
+    meta = PolicyMeta(model.config, ir_spec, actions, training, {})
+    n = len(train)
+    for epoch in range(start_epoch, cfg.epochs):
+        gen = torch.Generator().manual_seed(cfg.seed * 100003 + epoch)
+        torch.manual_seed(cfg.seed * 100003 + epoch)
+        order = torch.randperm(n, generator=gen)
+        flips = torch.rand(n, generator=gen) < 0.5
+        model.train()
+        running, seen = 0.0, 0
+        bar = tqdm(
+            range(0, n, cfg.batch_size),
+            desc=f"epoch {epoch + 1}/{cfg.epochs}",
+            unit="batch",
+            disable=not cfg.progress,
+            leave=False,
+        )
+        for i in bar:
+            idx = order[i : i + cfg.batch_size]
+            x = torch.from_numpy(train.ir[idx.numpy()])
+            yaw = torch.from_numpy(train.yaw[idx.numpy()])
+            pitch = torch.from_numpy(train.pitch[idx.numpy()])
+            if cfg.flip:
+                x, yaw = flip_batch(x, yaw, flips[idx])
+            x, yaw, pitch = x.to(device), yaw.to(device), pitch.to(device)
+            with _autocast(cfg):
+                yl, pl = model(x)
+            loss = policy_loss(yl, pl, yaw, pitch, cfg.loss)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            running += loss.item() * len(idx)
+            seen += len(idx)
+            bar.set_postfix(loss=f"{running / seen:.3f}")
+        ev = evaluate(model, val, cfg.loss, device)
+        row = {"epoch": epoch + 1, "train_loss": running / seen}
+        row |= {k: v for k, v in ev.items() if not k.startswith("_")}
+        history.append(row)
+        score = (row["yaw_exact"] + row["pitch_exact"]) / 2
+        if best is None or score >= best["score"]:
+            best = {"score": score, "epoch": epoch + 1}
+            meta.metrics = dict(row)
+            save_checkpoint(out / "policy.pt", model, meta)
+            _confusions(out, val, ev, actions, epoch + 1)
+        meta_epoch = replace(meta, metrics=dict(row))
+        save_checkpoint(
+            ckpt_dir / f"epoch_{epoch + 1:03d}.pt",
+            model,
+            meta_epoch,
+            optimizer=opt.state_dict(),
+            epoch=epoch + 1,
+            history=history,
+            best=best,
+        )
+        if cfg.progress:
+            tqdm.write(
+                f"epoch {epoch + 1}: train loss {row['train_loss']:.3f}, val loss "
+                f"{row['val_loss']:.3f}, yaw {row['yaw_exact']:.2f}/{row['yaw_within1']:.2f}, "
+                f"pitch {row['pitch_exact']:.2f}/{row['pitch_within1']:.2f} (exact/±1)"
+            )
+
+    from uivnav.policy.onnx_policy import export_onnx
+
+    best_model, best_meta = load_checkpoint(out / "policy.pt")
+    onnx_path = export_onnx(best_model, best_meta, out / "policy.onnx")
+    pd.DataFrame(history).to_csv(out / "history.csv.tmp", index=False)
+    os.replace(out / "history.csv.tmp", out / "history.csv")
+    summary = {"best_epoch": best["epoch"], **best_meta.metrics, "training": best_meta.training}
+    _write_text(out / "metrics.json", json.dumps(summary, indent=2) + "\n")
+    return TrainResult(out / "policy.pt", onnx_path, best_meta.metrics, history)
+
+
+def _confusions(out: Path, val: PolicyData, ev: dict, actions: ActionTable, epoch: int) -> None:
+    for axis, truth, labels in (
+        ("yaw", val.yaw, actions.yaw_labels()),
+        ("pitch", val.pitch, actions.pitch_labels()),
+    ):
+        m = confusion(truth, ev[f"_{axis}_pred"])
+        title = (
+            f"{axis}: exact {ev[f'{axis}_exact']:.2f}, within ±1 {ev[f'{axis}_within1']:.2f} "
+            f"(epoch {epoch}, {len(truth)} val frames)"
+        )
+        save_confusion_png(out / f"confusion_{axis}.png", m, labels, title)
+
+
+def _autocast(cfg: TrainConfig):
+    if cfg.bf16:
+        return torch.autocast(device_type=cfg.device, dtype=torch.bfloat16)
+    return contextlib.nullcontext()

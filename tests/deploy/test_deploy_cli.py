@@ -1,0 +1,86 @@
+import json
+import socket
+
+import numpy as np
+import pytest
+from conftest import free_port
+from PIL import Image
+
+from uivnav.cli import main
+from uivnav.deploy.recording import read_recording
+from uivnav.sim.world import save_site
+
+
+def images(folder, n, size=(160, 120)):
+    folder.mkdir()
+    for i in range(n):
+        Image.fromarray(np.full((size[1], size[0], 3), 40 * i, np.uint8)).save(folder / f"{i}.png")
+    return folder
+
+
+def test_deploy_folder_dry_run_records(tmp_path, capsys):
+    folder = images(tmp_path / "frames", 3)
+    rec = tmp_path / "run.mcap"
+    argv = ["deploy", "--source", f"folder:{folder}", "--vehicle", "dry-run", "--navigator", "hold"]
+    code = main(argv + ["--rate", "10", "--record", str(rec), "--grace", "0.1"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "deploy: source ended" in err
+    ticks = read_recording(rec)["/uivnav/tick"]
+    assert 2 <= len(ticks) <= 4 and ticks[0]["yaw_class"] == 3 and ticks[0]["pwm"]["surge"] == 1600
+
+
+def test_deploy_wrong_size_is_a_clear_error(tmp_path, capsys):
+    folder = images(tmp_path / "frames", 1, size=(64, 48))
+    code = main(["deploy", "--source", f"folder:{folder}", "--navigator", "hold"])
+    assert code == 2
+    assert "error: frame is 64×48 px but the navigator expects 160×120" in capsys.readouterr().err
+
+
+def test_deploy_unreachable_vehicle_is_a_clear_error(tmp_path, capsys):
+    folder = images(tmp_path / "frames", 1)
+    port = free_port()
+    argv = ["deploy", "--source", f"folder:{folder}", "--navigator", "hold"]
+    argv += ["--vehicle", f"mavlink:udpin:127.0.0.1:{port}", "--connect-timeout", "0.5"]
+    assert main(argv) == 2
+    assert "error: no vehicle heartbeat on 'udpin:127.0.0.1:" in capsys.readouterr().err
+
+
+def test_deploy_dead_camera_url_is_a_clear_error(capsys):
+    port = free_port(socket.SOCK_STREAM)
+    argv = ["deploy", "--source", f"http://127.0.0.1:{port}/cam.mjpg", "--navigator", "hold"]
+    assert main(argv) == 2
+    assert "error: OpenCV cannot open video source" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--vehicle", "serial-thing"], "must be 'dry-run' or 'mavlink:CONNECTION'"),
+        (["--vehicle", "mavlink:bogus"], "must start with one of"),
+        (["--rate", "0"], "rate must be in (0, 100]"),
+        (["--gain-yaw", "nan"], "gain_yaw must be a finite number"),
+        (["--pwm-max", "2000"], "pwm_max must be an integer in [1100, 1900]"),
+    ],
+)
+def test_deploy_bad_arguments(argv, message, capsys):
+    assert main(["deploy", "--source", "folder:/nonexistent", "--navigator", "hold"] + argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_sim_vehicle_cli_writes_trajectory(tmp_path, capsys, half_ooi_site):
+    site = save_site(half_ooi_site, tmp_path / "half.yaml")
+    out = tmp_path / "traj.json"
+    argv = ["sim-vehicle", "--site", str(site), "--frame-port", "0", "--duration", "0.5"]
+    argv += ["--connection", f"udpout:127.0.0.1:{free_port()}", "--trajectory", str(out)]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "deploy --source sim:127.0.0.1:" in captured.err
+    assert json.loads(captured.out)["steps"] == 0  # never armed: it did not move
+    doc = json.loads(out.read_text())
+    assert doc["site"] == "half" and doc["trajectory"] and not doc["trajectory"][-1]["armed"]
+
+
+def test_sim_vehicle_cli_bad_connection(capsys):
+    assert main(["sim-vehicle", "--connection", "tcp:127.0.0.1:1"]) == 2
+    assert "must be udpout:, udpin: or tcpin:" in capsys.readouterr().err

@@ -1,0 +1,93 @@
+"""The ROS 2 node on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a private domain)."""
+
+import json
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import FakeNavigator
+
+from uivnav.actions import Action
+from uivnav.deploy.ros2_node import ros2_import_error
+
+REASON = ros2_import_error()
+pytestmark = [pytest.mark.ros2, pytest.mark.skipif(REASON is not None, reason=str(REASON))]
+
+
+@pytest.fixture(autouse=True)
+def loopback_ros(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+
+
+def test_image_conversions():
+    from sensor_msgs.msg import Image
+
+    from uivnav.deploy.ros2_node import image_to_rgb, rgb_to_image
+    from uivnav.errors import UivnavError
+
+    rgb = np.random.default_rng(0).integers(0, 256, (4, 5, 3), dtype=np.uint8)
+    assert np.array_equal(image_to_rgb(rgb_to_image(rgb)), rgb)
+    bgr = rgb_to_image(rgb[:, :, ::-1])
+    bgr.encoding = "bgr8"
+    assert np.array_equal(image_to_rgb(bgr), rgb)
+    mono = Image(height=2, width=3, encoding="mono8", step=4, data=bytes(range(8)))
+    out = image_to_rgb(mono)
+    assert out.shape == (2, 3, 3) and out[1, 0, 2] == 4  # row padding skipped
+    with pytest.raises(UivnavError, match="'yuv422'"):
+        image_to_rgb(Image(height=1, width=1, encoding="yuv422", step=2, data=b"ab"))
+
+
+def test_node_takes_frames_and_publishes_actions_ir_status():
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String, UInt8MultiArray
+
+    from uivnav.deploy.loop import LoopConfig
+    from uivnav.deploy.ros2_node import Ros2Config, rgb_to_image, run_ros2
+
+    nav = FakeNavigator(Action(0, 5))
+    loop = LoopConfig(mode=None, rate_hz=5.0, duration_s=4.0, frame_size=(32, 24), grace_s=0.2)
+    cfg = Ros2Config(image_topic="/test_cam", loop=loop)
+    result = {}
+    node_thread = threading.Thread(target=lambda: result.update(summary=run_ros2(cfg, nav)))
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("tester", context=ctx)
+        got = {"action": [], "cmd_vel": [], "ir": [], "status": []}
+        node.create_subscription(UInt8MultiArray, "/uivnav/action", got["action"].append, 10)
+        node.create_subscription(Twist, "/uivnav/cmd_vel", got["cmd_vel"].append, 10)
+        node.create_subscription(Image, "/uivnav/ir", got["ir"].append, 10)
+        node.create_subscription(String, "/uivnav/status", got["status"].append, 10)
+        pub = node.create_publisher(Image, "/test_cam", 1)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        node_thread.start()
+        frame = rgb_to_image(np.full((24, 32, 3), 90, np.uint8))
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and node_thread.is_alive():
+            pub.publish(frame)
+            ex.spin_once(timeout_sec=0.05)
+        node_thread.join(timeout=5.0)
+        for _ in range(10):
+            ex.spin_once(timeout_sec=0.02)
+    finally:
+        ctx.try_shutdown()
+    assert result["summary"].reason == "done"
+    assert len(got["action"]) >= 3
+    assert list(got["action"][0].data) == [0, 5]
+    twist = next(t for t in got["cmd_vel"] if t.angular.z != 0)
+    assert twist.angular.z == pytest.approx(-3.0)  # 3 steps clockwise = negative CCW rate
+    assert twist.angular.y == pytest.approx(2.0)  # 2 steps down = positive REP-103 pitch
+    assert twist.linear.x == pytest.approx(1.0)
+    assert got["cmd_vel"][-1].angular.z == 0.0  # neutral at the end
+    assert got["ir"] and got["ir"][0].encoding == "rgb8" and got["ir"][0].width == 32
+    states = [json.loads(s.data) for s in got["status"]]
+    assert any(s.get("state") == "running" for s in states)

@@ -1,0 +1,179 @@
+"""The programmed expert on hand-built frames (a flat seabed ray-cast in the test)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from uivnav.actions import CENTER_CLASS, Action, ActionTable
+from uivnav.errors import UivnavError
+from uivnav.label.expert import Expert, ExpertConfig, ExpertController
+from uivnav.sim.camera import CameraConfig
+from uivnav.sim.controller import Controller, Observation
+from uivnav.sim.vehicle import Pose, VehicleConfig
+from uivnav.sim.world import SiteMap, StartPose
+
+CAM = CameraConfig(width=80, height=60)
+
+
+def frame(altitude=5.0, pitch_deg=0.0, ooi=(), boxes=(), camera=CAM):
+    """Depth and seg of a flat seabed seen from ``altitude``.
+
+    ``ooi``: rectangles (f0, f1, l0, l1) on the seabed in forward/left metres from the vehicle;
+    ``boxes``: obstacles (f0, f1, l0, l1, height).
+    """
+    e = math.radians(pitch_deg - camera.tilt_down_deg)
+    up = np.array([0.0, -math.cos(e), math.sin(e)])
+    fwd = np.array([0.0, math.sin(e), math.cos(e)])
+    left = np.cross(up, fwd)
+    rays = camera.pixel_rays().astype(np.float64)
+    rf, rl, ru = rays @ fwd, rays @ left, rays @ up
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ground = np.where(ru < 0, -altitude / ru, np.inf)
+    depth = np.minimum(t_ground, camera.max_range_m)
+    seg = np.zeros(depth.shape, np.uint8)
+    f, lft = t_ground * rf, t_ground * rl
+    for f0, f1, l0, l1 in ooi:
+        seg[(f >= f0) & (f <= f1) & (lft >= l0) & (lft <= l1) & (t_ground < camera.max_range_m)] = 1
+    for f0, f1, l0, l1, h in boxes:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo, hi = np.full(depth.shape, 0.0), np.full(depth.shape, np.inf)
+            for comp, a, b in ((rf, f0, f1), (rl, l0, l1), (ru, -altitude, h - altitude)):
+                ta, tb = a / comp, b / comp
+                lo = np.maximum(lo, np.fmin(ta, tb))
+                hi = np.minimum(hi, np.fmax(ta, tb))
+        hit = (lo <= hi) & (lo < depth)
+        depth[hit] = lo[hit]
+        seg[hit] = 2
+    return depth.astype(np.float32), seg
+
+
+def expert(**kw):
+    return Expert(CAM, ExpertConfig(**kw))
+
+
+def test_ooi_only_on_the_left_turns_left():
+    depth, seg = frame(ooi=[(4.0, 12.0, 2.0, 8.0)])
+    d = expert().decide(depth, seg, 0.0)
+    assert d.action.yaw_class > CENTER_CLASS
+    mirrored = frame(ooi=[(4.0, 12.0, -8.0, -2.0)])
+    assert expert().label(*mirrored, 0.0).yaw_class < CENTER_CLASS
+
+
+def test_ooi_dead_ahead_and_flat_sand_keep_straight_and_level():
+    assert expert().label(*frame(ooi=[(3.0, 15.0, -2.0, 2.0)]), 0.0) == Action(3, 3)
+    assert expert().label(*frame(), 0.0) == Action(3, 3)  # nothing in view: straight on
+
+
+def test_search_mode_sweeps_when_no_ooi_in_view():
+    assert expert(search="left").label(*frame(), 0.0).yaw_class == 6
+    assert expert(search="right").label(*frame(), 0.0).yaw_class == 0
+
+
+def test_obstacle_dead_ahead_turns_away_and_never_into_it():
+    # A tall block just right of the centre line, 4 m ahead: the expert turns left, away from it.
+    depth, seg = frame(ooi=[(3.0, 15.0, -1.5, 1.5)], boxes=[(4.0, 6.0, -3.0, 0.8, 8.0)])
+    d = expert().decide(depth, seg, 0.0)
+    assert d.action.yaw_class > CENTER_CLASS
+    assert d.blocked_at_m[CENTER_CLASS] < 5.0
+    assert d.blocked_at_m[d.action.yaw_class] >= ExpertConfig().danger_m
+    # Mirrored: turns right. OOI on the far side of the obstacle does not pull it in.
+    depth, seg = frame(ooi=[(3.0, 15.0, -1.5, 1.5)], boxes=[(4.0, 6.0, -0.8, 3.0, 8.0)])
+    assert expert().label(depth, seg, 0.0).yaw_class < CENTER_CLASS
+
+
+def test_wall_across_the_whole_view_climbs_and_turns_hard():
+    depth, seg = frame(boxes=[(3.0, 5.0, -30.0, 30.0, 8.0)])
+    d = expert().decide(depth, seg, 0.0)
+    assert d.action.yaw_class in (0, 6)
+    assert d.action.pitch_class < CENTER_CLASS  # nose up
+    assert "blocked" in d.reason
+
+
+def test_low_obstacle_far_below_is_harmless():
+    depth, seg = frame(ooi=[(3.0, 15.0, -2.0, 2.0)], boxes=[(6.0, 7.0, -1.0, 1.0, 0.5)])
+    assert expert().label(depth, seg, 0.0).yaw_class == CENTER_CLASS
+
+
+def test_larger_far_patch_beats_smaller_near_one():
+    # The paper's E-shape: a narrow patch close on the right, a wide one further on the left.
+    near_small = (3.0, 6.0, -3.5, -1.5)
+    far_large = (9.0, 16.0, 1.5, 9.0)
+    d = expert().decide(*frame(ooi=[near_small, far_large]), 0.0)
+    assert d.action.yaw_class > CENTER_CLASS
+    # The near patch alone attracts a right turn: it is the size that decides, not the side.
+    assert expert().label(*frame(ooi=[near_small]), 0.0).yaw_class < CENTER_CLASS
+
+
+def test_pitch_holds_the_survey_altitude():
+    low = expert().decide(*frame(altitude=2.5), 0.0)
+    high = expert().decide(*frame(altitude=8.0), 0.0)
+    assert low.altitude_m == pytest.approx(2.5, abs=0.05)
+    assert high.altitude_m == pytest.approx(8.0, abs=0.1)
+    assert low.action.pitch_class < CENTER_CLASS < high.action.pitch_class
+    # Already climbing at 20° when too low: no further change needed.
+    climbing = expert().label(*frame(altitude=2.5, pitch_deg=20.0), math.radians(20.0))
+    assert climbing.pitch_class == CENTER_CLASS
+    assert expert(target_altitude_m=8.0).label(*frame(altitude=8.0), 0.0).pitch_class == 3
+
+
+def test_pitch_and_altitude_estimated_from_the_seabed_without_attitude():
+    d = expert().decide(*frame(altitude=4.0, pitch_deg=-10.0), None)
+    assert d.altitude_m == pytest.approx(4.0, rel=0.03)
+    assert math.degrees(d.pitch_rad) == pytest.approx(-10.0, abs=0.5)
+    assert d.action.pitch_class == 0  # too low and nose down: pitch up as far as it goes
+    d = expert().decide(*frame(altitude=6.0, pitch_deg=-10.0), None)
+    assert d.action.pitch_class == 5  # too high: the target pitch is atan(-1/3) ≈ -18°
+
+
+def test_frame_of_another_size_uses_the_same_field_of_view():
+    big = CameraConfig(width=160, height=120)
+    depth, seg = frame(ooi=[(4.0, 12.0, 2.0, 8.0)], camera=big)
+    assert expert().label(depth, seg, 0.0).yaw_class > CENTER_CLASS
+
+
+def test_bad_inputs():
+    with pytest.raises(UivnavError, match="shape"):
+        expert().label(np.zeros((6, 8), np.float32), np.zeros((6, 9), np.uint8))
+    with pytest.raises(UivnavError, match="search"):
+        ExpertConfig(search="spiral")
+    with pytest.raises(UivnavError, match="danger_m"):
+        ExpertConfig(danger_m=0.0)
+
+
+def test_controller_protocol_and_site_altitude():
+    ctrl = ExpertController(camera=CAM)
+    assert isinstance(ctrl, Controller)
+    assert ctrl.name == "expert" and ctrl.needs_frames and not ctrl.done()
+    site = SiteMap("flat", np.zeros((50, 50), np.uint8), 0.5, start=StartPose(5, 5, 0, 3.0))
+    vehicle = VehicleConfig(actions=ActionTable(10.0, 10.0))
+    ctrl.reset(site, Pose(5, 5, 3), vehicle, np.random.default_rng(0))
+    depth, seg = frame(altitude=3.0)
+    obs = Observation(Pose(5, 5, 3), 0, 0.0, None, depth, seg)
+    assert ctrl.act(obs) == Action(3, 3)  # at the site's survey altitude: level
+    with pytest.raises(UivnavError, match="needs depth"):
+        ctrl.act(Observation(Pose(5, 5, 3), 0, 0.0))
+
+
+def test_autolabel_labels_every_frame_once_and_resumes(tmp_path, make_dataset, capsys):
+    from uivnav.cli import main
+    from uivnav.label.expert import AutolabelConfig, autolabel
+    from uivnav.label.labels import LABELS_FILE, LabelStore, read_labels
+
+    ds = make_dataset(tmp_path / "ds", n=5, corrupt=[3])
+    store = LabelStore(ds / LABELS_FILE)
+    store.label("s0_f000", 0, 0, "expert", source="expert")  # as if a run was interrupted
+    store.label("s0_f001", 2, 3, "alice")
+    out = autolabel(AutolabelConfig(str(ds), batch=2, progress=False))
+    assert (out["frames"], out["labelled"], out["already"]) == (5, 3, 1)
+    assert len(out["problems"]) == 1 and "s0_f003" in out["problems"][0]
+    rows = read_labels(ds / LABELS_FILE).rows
+    expert_rows = [r for r in rows if r.annotator == "expert"]
+    assert [r.frame_id for r in expert_rows] == ["s0_f000", "s0_f001", "s0_f002", "s0_f004"]
+    assert {r.source for r in expert_rows} == {"expert"}
+    assert main(["autolabel", str(ds)]) == 0
+    assert "labelled 0 frames (4 already had an expert label, 1 problem(s))" in (
+        capsys.readouterr().out
+    )
+    assert len(read_labels(ds / LABELS_FILE).rows) == len(rows)
+    assert main(["autolabel", str(tmp_path / "nope")]) == 2

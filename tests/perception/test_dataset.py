@@ -1,0 +1,121 @@
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from uivnav.errors import UivnavError
+from uivnav.perception.dataset import (
+    DatasetConfig,
+    FrameDataset,
+    make_dataset,
+    survey_trajectory,
+    write_ir,
+)
+from uivnav.perception.ir import segdepth
+from uivnav.sim.world import OBSTACLE
+
+
+def _cfg(out, **kw):
+    base = dict(out=str(out), sites=2, frames=3, width=32, height=24, site_size_m=(10.0, 8.0))
+    return DatasetConfig(**{**base, "progress": False, **kw})
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    return make_dataset(_cfg(tmp_path_factory.mktemp("ds")))
+
+
+def test_dataset_folder_format(tiny_dataset):
+    df = pd.read_csv(tiny_dataset / "frames.csv")
+    assert len(df) == 6 and list(df["frame_id"]) == list(range(6))
+    assert df["world"].nunique() == 2 and (df["ooi"] == "oyster").all()
+    assert {"x_m", "heading_deg", "pitch_deg", "altitude_m", "water", "water_beta_d_r"} <= set(
+        df.columns
+    )
+    assert df["altitude_m"].between(0.3, 8.5).all() and df["pitch_deg"].abs().max() <= 15.0
+    depth = Image.open(tiny_dataset / "depth" / "000000.png")
+    assert depth.mode.startswith("I;16") and depth.size == (32, 24)
+    assert Image.open(tiny_dataset / "seg" / "000000.png").mode == "L"
+    ds = FrameDataset(tiny_dataset, task="seg")
+    x, y = ds[0]
+    assert x.shape == (3, 24, 32) and 0 <= float(x.min()) and float(x.max()) <= 1
+    assert set(np.unique(y.numpy())) <= {0.0, 1.0}
+    data = FrameDataset(tiny_dataset, task="depth").load()
+    assert tuple(data.rgb.shape) == (6, 3, 24, 32) and data.target.dtype.is_floating_point
+    assert float(data.target.max()) <= 20.0
+
+
+def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset):
+    part = make_dataset(_cfg(tmp_path / "r", frames=1))
+    assert len(pd.read_csv(part / "frames.csv")) == 2
+    with open(part / "frames.csv", "a") as fh:
+        fh.write("99,broken")  # a crash mid-append leaves a partial line
+    make_dataset(_cfg(tmp_path / "r"))
+    a = pd.read_csv(part / "frames.csv").sort_values(["site_index", "seed"]).reset_index(drop=True)
+    b = pd.read_csv(tiny_dataset / "frames.csv").sort_values(["site_index", "seed"])
+    b = b.reset_index(drop=True)
+    pd.testing.assert_frame_equal(a.drop(columns="frame_id"), b.drop(columns="frame_id"))
+    for ra, rb in zip(a.itertuples(), b.itertuples(), strict=True):
+        name_a, name_b = f"{ra.frame_id:06d}.png", f"{rb.frame_id:06d}.png"
+        for sub in ("rgb", "depth", "seg"):
+            np.testing.assert_array_equal(
+                np.asarray(Image.open(part / sub / name_a)),
+                np.asarray(Image.open(tiny_dataset / sub / name_b)),
+            )
+
+
+def test_bad_images_named(tmp_path, tiny_dataset):
+    import shutil
+
+    root = tmp_path / "bad"
+    shutil.copytree(tiny_dataset, root)
+    ds = FrameDataset(root)
+    (root / "rgb" / "000001.png").write_bytes(b"\x89PNG garbage")
+    with pytest.raises(UivnavError, match=r"rgb/000001\.png is corrupt"):
+        ds.read(1)
+    Image.new("RGB", (31, 24)).save(root / "rgb" / "000002.png")
+    with pytest.raises(UivnavError, match=r"000002\.png is 31×24 px, expected 32×24"):
+        ds.read(2)
+    Image.new("L", (32, 24)).save(root / "depth" / "000003.png")
+    with pytest.raises(UivnavError, match=r"depth image .*000003\.png .*16-bit"):
+        ds.read(3)
+    Image.fromarray(np.full((24, 32), 7, np.uint8)).save(root / "seg" / "000004.png")
+    with pytest.raises(UivnavError, match=r"000004\.png holds class id 7"):
+        ds.read(4)
+    (root / "seg" / "000005.png").unlink()
+    with pytest.raises(UivnavError, match=r"000005\.png does not exist"):
+        ds.read(5)
+    with pytest.raises(UivnavError, match="not a dataset folder"):
+        FrameDataset(tmp_path)
+    with pytest.raises(UivnavError, match="no frames with ooi 'rock'"):
+        FrameDataset(tiny_dataset, ooi="rock")
+
+
+def test_write_ir(tmp_path, tiny_dataset):
+    import shutil
+
+    root = tmp_path / "ir"
+    shutil.copytree(tiny_dataset, root)
+    write_ir(root, progress=False)
+    _, depth, seg = FrameDataset(root).read(0)
+    ir = np.asarray(Image.open(root / "ir" / "000000.png"))
+    np.testing.assert_array_equal(ir, segdepth(depth, seg, 20.0))
+
+
+def test_trajectory_stays_free(half_ooi_site):
+    cfg = _cfg("unused", altitude_m=(2.0, 4.0))
+    poses = survey_trajectory(half_ooi_site, cfg, np.random.default_rng(0), 60)
+    again = survey_trajectory(half_ooi_site, cfg, np.random.default_rng(0), 60)
+    assert poses == again
+    for p in poses:
+        assert half_ooi_site.inside(p.x, p.y)
+        assert half_ooi_site.class_at(p.x, p.y) != OBSTACLE
+        assert abs(np.degrees(p.pitch)) <= 15.0
+        assert 0.3 <= p.z - half_ooi_site.surface_height(p.x, p.y) <= 4.0 + 1e-6
+
+
+def test_bad_config():
+    with pytest.raises(UivnavError, match="ooi"):
+        DatasetConfig(ooi="coral")
+    with pytest.raises(UivnavError, match="sites"):
+        DatasetConfig(sites=0)

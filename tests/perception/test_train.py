@@ -1,0 +1,98 @@
+import pytest
+import torch
+from conftest import synthetic
+
+from uivnav.errors import UivnavError
+from uivnav.perception.nets import load_checkpoint, preset
+from uivnav.perception.train import (
+    DepthMetrics,
+    SegMetrics,
+    TrainConfig,
+    fit,
+    split_by_site,
+)
+
+
+def _cfg(tmp_path, task, **kw):
+    base = dict(task=task, out=str(tmp_path), preset="tiny", batch_size=8, progress=False)
+    return TrainConfig(**{**base, **kw})
+
+
+@pytest.mark.parametrize("task", ["depth", "seg"])
+def test_tiny_training_lowers_loss(tmp_path, task):
+    data = synthetic(32, task)
+    val = synthetic(8, task, seed=1)
+    net = preset("tiny", task, input_size=(24, 32), widths=(8, 16))
+    res = fit(_cfg(tmp_path, task, epochs=6, lr=1e-2), net, data, val)
+    losses = [h["train_loss"] for h in res.history]
+    assert losses[-1] < 0.9 * losses[0]
+    model, info = load_checkpoint(res.checkpoint, kind=task)
+    assert info.train["epochs_done"] == 6 and info.train["n_train"] == 32
+    assert set(info.metrics) >= ({"abs_rel", "rmse_m", "delta1"} if task == "depth" else {"iou"})
+    lrs = [h["lr"] for h in res.history]
+    assert lrs[0] == pytest.approx(1e-2) and lrs[-1] < lrs[0]  # decays
+
+
+def test_resume_after_crash_keeps_finished_epochs(tmp_path):
+    data, val = synthetic(16, "depth"), synthetic(4, "depth", seed=1)
+    net = preset("tiny", "depth", input_size=(24, 32))
+    cfg = _cfg(tmp_path, "depth", epochs=3)
+
+    def crash(epoch, record):
+        if epoch == 1:
+            raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError, match="killed"):
+        fit(cfg, net, data, val, callback=crash)
+    _, info = load_checkpoint(tmp_path / "depth.pt")
+    assert info.train["epochs_done"] == 1
+    seen = []
+    res = fit(cfg, net, data, val, callback=lambda e, r: seen.append(e))
+    assert seen == [2, 3]
+    assert [h["epoch"] for h in res.history] == [1, 2, 3]
+    # the same as an uninterrupted run
+    ref = fit(_cfg(tmp_path / "ref", "depth", epochs=3), net, data, val)
+    a, _ = load_checkpoint(res.checkpoint)
+    b, _ = load_checkpoint(ref.checkpoint)
+    x = torch.rand(1, 3, 24, 32)
+    with torch.no_grad():
+        torch.testing.assert_close(a(x), b(x))
+
+
+def test_resume_with_other_net_is_refused(tmp_path):
+    data, val = synthetic(8, "seg"), synthetic(4, "seg", seed=1)
+    fit(_cfg(tmp_path, "seg", epochs=1), preset("tiny", "seg", input_size=(24, 32)), data, val)
+    other = preset("tiny", "seg", input_size=(24, 32), widths=(4, 8, 16))
+    with pytest.raises(UivnavError, match="--restart"):
+        fit(_cfg(tmp_path, "seg", epochs=2), other, data, val)
+    fit(_cfg(tmp_path, "seg", epochs=1, restart=True), other, data, val)
+
+
+def test_split_is_by_site():
+    sites = ["a", "a", "b", "b", "c", "c", "d", "e"]
+    train, val = split_by_site(sites, 0.4, seed=0)
+    assert sorted(train + val) == list(range(8))
+    assert not {sites[i] for i in train} & {sites[i] for i in val}
+    assert len({sites[i] for i in val}) == 2
+    with pytest.raises(UivnavError, match="2 sites"):
+        split_by_site(["a", "a"], 0.2, 0)
+
+
+def test_metrics_hand_computed():
+    m = DepthMetrics(usable_range_m=10.0)
+    m.add(torch.tensor([1.0, 2.5, 9.0, 3.0]), torch.tensor([1.0, 2.0, 15.0, 4.0]))  # 15 m ignored
+    s = m.summary()
+    assert s["abs_rel"] == pytest.approx((0 + 0.25 + 0.25) / 3)
+    assert s["rmse_m"] == pytest.approx(((0 + 0.25 + 1) / 3) ** 0.5)
+    assert s["delta1"] == pytest.approx(1 / 3)  # 2.5/2 = 1.25 and 4/3 are not < 1.25
+    g = SegMetrics()
+    g.add(torch.tensor([1.0, 1.0, -1.0, -1.0, 1.0]), torch.tensor([1.0, 0.0, 1.0, 0.0, 1.0]))
+    s = g.summary()  # tp 2, fp 1, fn 1
+    assert s["iou"] == pytest.approx(0.5) and s["f1"] == pytest.approx(4 / 6)
+
+
+def test_bad_train_config():
+    with pytest.raises(UivnavError, match="task"):
+        TrainConfig(task="pose")
+    with pytest.raises(UivnavError, match="lr_decay"):
+        TrainConfig(lr_decay="linear")
