@@ -12,7 +12,8 @@ if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/pip install -q --upgrade pip
-.venv/bin/pip install -q -e '.[test]'
+.venv/bin/pip install -q -e '.[test,ros2]'
 .venv/bin/ruff check src tests
 .venv/bin/ruff format --check src tests
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 .venv/bin/pytest "$@"

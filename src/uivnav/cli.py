@@ -78,17 +78,22 @@ def _add_dataset(sub) -> None:
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--ooi", choices=("oyster", "rock"), default="oyster")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=120)
+    p.add_argument("--width", type=int, default=160, help="image width in px (default 160)")
+    p.add_argument("--height", type=int, default=120, help="image height in px (default 120)")
+    p.add_argument("--site-size", default="40,30", help="site size W,H in metres (default 40,30)")
     p.set_defaults(func=_run_dataset)
 
 
 def _run_dataset(args) -> int:
     from uivnav.perception.dataset import DatasetConfig, make_dataset
 
+    try:
+        w, h = (float(v) for v in args.site_size.split(","))
+    except ValueError:
+        raise UivnavError(f"--site-size must be W,H in metres, got {args.site_size!r}") from None
     cfg = DatasetConfig(
         out=args.out, sites=args.sites, frames=args.frames, ooi=args.ooi, seed=args.seed,
-        width=args.width, height=args.height,
+        width=args.width, height=args.height, site_size_m=(w, h),
     )  # fmt: skip
     print(f"wrote {make_dataset(cfg)}")
     return 0
@@ -106,7 +111,10 @@ def _perception_train_parser(sub, task: str) -> None:
     )
     p.add_argument("--data", required=True, help="dataset folder (uivnav dataset)")
     p.add_argument("--out", default="runs/perception", help="output folder")
-    p.add_argument("--preset", choices=("tiny", "quick", "paper"), default="quick")
+    p.add_argument("--preset", choices=("tiny", "quick", "paper"), default="quick",
+                   help="net size: tiny (tests), quick (2 CPU cores), paper (GPU)")  # fmt: skip
+    p.add_argument("--widths", help="override the preset's channel widths, e.g. 16,32,64,128")
+    p.add_argument("--stem-stride", type=int, choices=(1, 2, 4), help="override the preset's")
     p.add_argument("--epochs", type=int, help="default: the preset's (tiny 2, quick 15, paper 100)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -133,8 +141,13 @@ def _add_train_seg(sub) -> None:
 def _run_train_perception(args, task: str) -> int:
     from uivnav.perception.train import TrainConfig, train
 
+    try:
+        widths = tuple(int(w) for w in args.widths.split(",")) if args.widths else None
+    except ValueError:
+        raise UivnavError(f"--widths must be integers like 16,32,64, got {args.widths!r}") from None
     cfg = TrainConfig(
-        task=task, data=args.data, out=args.out, preset=args.preset, epochs=args.epochs,
+        task=task, data=args.data, out=args.out, preset=args.preset, widths=widths,
+        stem_stride=args.stem_stride, epochs=args.epochs,
         batch_size=args.batch_size, lr=args.lr, lr_decay=args.lr_decay,
         val_fraction=args.val_fraction, ooi=args.ooi, max_frames=args.max_frames, seed=args.seed,
         bf16=args.bf16, device=args.device, threads=args.threads, restart=args.restart,

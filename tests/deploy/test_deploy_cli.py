@@ -3,7 +3,7 @@ import socket
 
 import numpy as np
 import pytest
-from conftest import free_port
+from deploy_fakes import free_port
 from PIL import Image
 
 from uivnav.cli import main
@@ -84,3 +84,22 @@ def test_sim_vehicle_cli_writes_trajectory(tmp_path, capsys, half_ooi_site):
 def test_sim_vehicle_cli_bad_connection(capsys):
     assert main(["sim-vehicle", "--connection", "tcp:127.0.0.1:1"]) == 2
     assert "must be udpout:, udpin: or tcpin:" in capsys.readouterr().err
+
+
+def test_only_the_sim_vehicle_imports_the_simulator():
+    """DESIGN.md: deploy/ imports policy, never sim (the simulated vehicle excepted)."""
+    import ast
+    from pathlib import Path
+
+    import uivnav.deploy
+
+    for path in Path(uivnav.deploy.__file__).parent.glob("*.py"):
+        if path.name == "sim_vehicle.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            assert not any(n.startswith("uivnav.sim") for n in names), (path.name, names)

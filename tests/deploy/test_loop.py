@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import Events, FakeNavigator, FakeSource, FakeVehicle
+from deploy_fakes import Events, FakeNavigator, FakeSource, FakeVehicle
 
 from uivnav.actions import Action
 from uivnav.deploy.loop import DeployLoop, HoldNavigator, LoopConfig, RecorderObserver

@@ -2,7 +2,7 @@ import socket
 import time
 
 import pytest
-from conftest import free_port
+from deploy_fakes import free_port
 
 from uivnav.actions import Action
 from uivnav.deploy.mavlink import (

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import FakeNavigator
+from deploy_fakes import FakeNavigator
 
 from uivnav.actions import Action
 from uivnav.deploy.ros2_node import ros2_import_error

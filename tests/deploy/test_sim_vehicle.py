@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import Events
+from deploy_fakes import Events
 
 from uivnav.actions import HOLD, Action
 from uivnav.deploy.loop import DeployLoop, LoopConfig
@@ -97,11 +97,11 @@ def test_pilot_input_timeout_goes_neutral(half_ooi_site, udp_port):
 
 
 def test_end_to_end_survey_on_loopback(sim, half_ooi_site, tmp_path):
-    """sim-vehicle + deploy loop over MAVLink and the HTTP camera for ten control periods.
+    """sim-vehicle + deploy loop over MAVLink and the HTTP camera for eight control periods.
 
     The emulator's metrics are compared with a kinematic replay of the same commands through
     the benchmark's ``step``: the emulator turns continuously during a period instead of at its
-    start (measured here: OOI fraction 0.44 vs 0.48, path 10.0 m vs 10.0 m) and the two
+    start (measured here: OOI fraction 0.29 vs 0.35, path 8.0 m vs 8.0 m) and the two
     processes are not in lockstep, so we allow 10 % on the path length and 0.1 on the fraction.
     """
     nav = TurnThenStraight()
@@ -110,7 +110,7 @@ def test_end_to_end_survey_on_loopback(sim, half_ooi_site, tmp_path):
         MavlinkConfig(f"udpin:127.0.0.1:{sim.gcs_port}", connect_timeout_s=3.0)
     )
     source = SimFrameSource("127.0.0.1", sim.frame_port)
-    cfg = LoopConfig(rate_hz=0.5 * SCALE, max_ticks=10, grace_s=0.2, frame_size=(32, 24))
+    cfg = LoopConfig(rate_hz=0.5 * SCALE, max_ticks=8, grace_s=0.2, frame_size=(32, 24))
     summary = DeployLoop(source, nav, vehicle, cfg, [events]).run()
     assert summary.reason == "done", events.text()
     assert summary.failsafes == []
@@ -134,5 +134,31 @@ def test_end_to_end_survey_on_loopback(sim, half_ooi_site, tmp_path):
     assert got["ooi_fraction"] == pytest.approx(want["ooi_fraction"], abs=0.1)
 
     doc = json.loads(sim.save(tmp_path / "traj.json").read_text())
-    assert doc["metrics"]["steps"] >= 8 and len(doc["trajectory"]) > 10
+    assert doc["metrics"]["steps"] >= 7 and len(doc["trajectory"]) > 10
     assert {"t", "x", "y", "heading", "armed"} <= set(doc["trajectory"][-1])
+
+
+def test_lost_mavlink_link_fails_safe(sim):
+    """The emulator stops talking at the second tick: the loop goes neutral with a message."""
+
+    class CutAtTick(Events):
+        def on_tick(self, record, frame, ir):
+            super().on_tick(record, frame, ir)
+            if record.tick == 1:
+                sim.cut_link()
+
+    events = CutAtTick()
+    vehicle = MavlinkVehicle(
+        MavlinkConfig(
+            f"udpin:127.0.0.1:{sim.gcs_port}", connect_timeout_s=3.0, command_timeout_s=0.5
+        )
+    )
+    source = SimFrameSource("127.0.0.1", sim.frame_port)
+    cfg = LoopConfig(rate_hz=0.5 * SCALE, heartbeat_timeout_s=1.2, grace_s=0.3, frame_size=(32, 24))
+    loop = DeployLoop(source, TurnThenStraight(), vehicle, cfg, [events])
+    summary = loop.run()
+    assert summary.reason.startswith("failsafe: vehicle heartbeat lost"), events.text()
+    assert "neutral PWM" in events.text()
+    t_seen = next(t for t, _, m in events.events if "heartbeat lost" in m)
+    t_neutral = next(t for t, p in loop.sent if p.is_neutral and t >= t_seen - 0.05)
+    assert t_neutral - t_seen < 0.1

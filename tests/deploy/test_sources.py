@@ -4,7 +4,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from conftest import free_port
+from deploy_fakes import free_port
 from PIL import Image
 
 from uivnav.deploy.sources import (

@@ -7,7 +7,7 @@ import torch
 from uivnav.perception.train import Tensors
 
 
-def synthetic(n: int, task: str, h: int = 24, w: int = 32, seed: int = 0) -> Tensors:
+def _synthetic(n: int, task: str, h: int = 24, w: int = 32, seed: int = 0) -> Tensors:
     """Depth rises towards the top of the frame (a tilted seabed) and hazes the colour blue;
     OOI discs are reddish."""
     rng = np.random.default_rng(seed)
@@ -35,3 +35,30 @@ def synthetic(n: int, task: str, h: int = 24, w: int = 32, seed: int = 0) -> Ten
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+
+
+def _tiny_dataset_config(out, **kw):
+    from uivnav.perception.dataset import DatasetConfig
+
+    base = dict(out=str(out), sites=3, frames=3, width=32, height=24, site_size_m=(12.0, 9.0))
+    return DatasetConfig(**{**base, "seed": 1, "progress": False, **kw})
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """3 procedural sites × 3 frames of 32×24 px (read-only: copy before changing it)."""
+    from uivnav.perception.dataset import make_dataset
+
+    return make_dataset(_tiny_dataset_config(tmp_path_factory.mktemp("tiny_dataset")))
+
+
+@pytest.fixture
+def synthetic():
+    """``synthetic(n, task, h=24, w=32, seed=0)`` → learnable :class:`Tensors`."""
+    return _synthetic
+
+
+@pytest.fixture
+def dataset_config():
+    """``dataset_config(out, **overrides)`` → the tiny_dataset's DatasetConfig."""
+    return _tiny_dataset_config

@@ -15,20 +15,10 @@ from uivnav.perception.ir import segdepth
 from uivnav.sim.world import OBSTACLE
 
 
-def _cfg(out, **kw):
-    base = dict(out=str(out), sites=2, frames=3, width=32, height=24, site_size_m=(10.0, 8.0))
-    return DatasetConfig(**{**base, "progress": False, **kw})
-
-
-@pytest.fixture(scope="module")
-def tiny_dataset(tmp_path_factory):
-    return make_dataset(_cfg(tmp_path_factory.mktemp("ds")))
-
-
 def test_dataset_folder_format(tiny_dataset):
     df = pd.read_csv(tiny_dataset / "frames.csv")
-    assert len(df) == 6 and list(df["frame_id"]) == list(range(6))
-    assert df["world"].nunique() == 2 and (df["ooi"] == "oyster").all()
+    assert len(df) == 9 and list(df["frame_id"]) == list(range(9))
+    assert df["world"].nunique() == 3 and (df["ooi"] == "oyster").all()
     assert {"x_m", "heading_deg", "pitch_deg", "altitude_m", "water", "water_beta_d_r"} <= set(
         df.columns
     )
@@ -41,13 +31,14 @@ def test_dataset_folder_format(tiny_dataset):
     assert x.shape == (3, 24, 32) and 0 <= float(x.min()) and float(x.max()) <= 1
     assert set(np.unique(y.numpy())) <= {0.0, 1.0}
     data = FrameDataset(tiny_dataset, task="depth").load()
-    assert tuple(data.rgb.shape) == (6, 3, 24, 32) and data.target.dtype.is_floating_point
+    assert tuple(data.rgb.shape) == (9, 3, 24, 32) and data.target.dtype.is_floating_point
     assert float(data.target.max()) <= 20.0
 
 
-def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset):
+def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset, dataset_config):
+    _cfg = dataset_config
     part = make_dataset(_cfg(tmp_path / "r", frames=1))
-    assert len(pd.read_csv(part / "frames.csv")) == 2
+    assert len(pd.read_csv(part / "frames.csv")) == 3
     with open(part / "frames.csv", "a") as fh:
         fh.write("99,broken")  # a crash mid-append leaves a partial line
     make_dataset(_cfg(tmp_path / "r"))
@@ -102,8 +93,8 @@ def test_write_ir(tmp_path, tiny_dataset):
     np.testing.assert_array_equal(ir, segdepth(depth, seg, 20.0))
 
 
-def test_trajectory_stays_free(half_ooi_site):
-    cfg = _cfg("unused", altitude_m=(2.0, 4.0))
+def test_trajectory_stays_free(half_ooi_site, dataset_config):
+    cfg = dataset_config("unused", altitude_m=(2.0, 4.0))
     poses = survey_trajectory(half_ooi_site, cfg, np.random.default_rng(0), 60)
     again = survey_trajectory(half_ooi_site, cfg, np.random.default_rng(0), 60)
     assert poses == again

@@ -1,6 +1,5 @@
 import pytest
 import torch
-from conftest import synthetic
 
 from uivnav.errors import UivnavError
 from uivnav.perception.nets import load_checkpoint, preset
@@ -19,7 +18,7 @@ def _cfg(tmp_path, task, **kw):
 
 
 @pytest.mark.parametrize("task", ["depth", "seg"])
-def test_tiny_training_lowers_loss(tmp_path, task):
+def test_tiny_training_lowers_loss(tmp_path, task, synthetic):
     data = synthetic(32, task)
     val = synthetic(8, task, seed=1)
     net = preset("tiny", task, input_size=(24, 32), widths=(8, 16))
@@ -33,7 +32,7 @@ def test_tiny_training_lowers_loss(tmp_path, task):
     assert lrs[0] == pytest.approx(1e-2) and lrs[-1] < lrs[0]  # decays
 
 
-def test_resume_after_crash_keeps_finished_epochs(tmp_path):
+def test_resume_after_crash_keeps_finished_epochs(tmp_path, synthetic):
     data, val = synthetic(16, "depth"), synthetic(4, "depth", seed=1)
     net = preset("tiny", "depth", input_size=(24, 32))
     cfg = _cfg(tmp_path, "depth", epochs=3)
@@ -59,7 +58,7 @@ def test_resume_after_crash_keeps_finished_epochs(tmp_path):
         torch.testing.assert_close(a(x), b(x))
 
 
-def test_resume_with_other_net_is_refused(tmp_path):
+def test_resume_with_other_net_is_refused(tmp_path, synthetic):
     data, val = synthetic(8, "seg"), synthetic(4, "seg", seed=1)
     fit(_cfg(tmp_path, "seg", epochs=1), preset("tiny", "seg", input_size=(24, 32)), data, val)
     other = preset("tiny", "seg", input_size=(24, 32), widths=(4, 8, 16))

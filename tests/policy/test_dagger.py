@@ -10,8 +10,11 @@ from uivnav.perception.dataset import read_frames_csv
 from uivnav.policy.dagger import DaggerConfig, run_dagger
 from uivnav.policy.data import load_dataset
 
+from .synth import write_rule_dataset
 
-def test_one_tiny_round_end_to_end(rule_dataset, tmp_path):
+
+def test_one_tiny_round_end_to_end(tmp_path):
+    rule_dataset = write_rule_dataset(tmp_path / "ds", 32, seed=3)
     before = len(label_table(rule_dataset))
     cfg = DaggerConfig(
         dataset=str(rule_dataset), out=str(tmp_path / "dg"), rounds=1, profile="tiny",

@@ -172,3 +172,19 @@ def test_default_loads_the_manifest_models(policy_path, tmp_path):
     assert isinstance(action, Action) and nav.last_ir is not None and nav.bad_frames == 0
     with pytest.raises(UivnavError, match="for ooi 'rock'"):
         Navigator.default("rock", models_dir=tmp_path)
+
+
+def test_pipeline_bench_reports_the_contract_keys(tmp_path):
+    from uivnav.policy.navigator import PipelineBench, bench_pipeline
+
+    cfg = PipelineBench(
+        backbones=("default", "small_cnn"), frames=3, warmup=1, threads=1, width=W, height=H,
+        perception_preset="tiny", models_dir=str(tmp_path), progress=False,
+    )  # fmt: skip
+    res = bench_pipeline(cfg)
+    for key in ("pipeline_ms", "pipeline_p90_ms", "pipeline_hz", "perception_ms"):
+        assert res[key] > 0, key
+    assert res["weights"].startswith("random-init") and res["default_backbone"] == "small_cnn"
+    assert res["by_backbone"]["small_cnn"]["policy_ms"] > 0
+    with pytest.raises(UivnavError, match="vgg"):
+        PipelineBench(backbones=("vgg",))

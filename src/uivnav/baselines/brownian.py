@@ -1,35 +1,41 @@
 """Brownian-bridge (BB) random walk: successive bridges between random waypoints in the site.
 
 Each leg runs from the walker's last waypoint ``a`` to a target ``b`` drawn uniformly in the
-site shrunk by ``edge_margin_m`` (default: the turn radius plus a metre, so the follower has room
-to turn back). With ``T`` the straight-line distance |b − a| (metres stand in for time) and
-``W`` a 2-D Brownian motion of variance ``sigma_m² · t`` per axis, the leg is
+site shrunk by ``edge_margin_m`` (default: the turn radius plus a metre). With ``T`` the
+straight-line distance |b − a| (metres stand in for time) and ``W`` a 2-D Brownian motion of
+variance ``sigma_m² · t`` per axis, the leg is
 
     B(t) = a + W(t) − (t/T)·W(T) + (t/T)·(b − a),   0 ≤ t ≤ T,
 
 sampled every ``spacing_m`` of ``t``: it starts at ``a``, ends exactly at ``b``, has mean
-``a + (t/T)(b − a)`` and variance ``sigma_m² · t(T − t)/T`` per axis. Sampled waypoints are
-clipped into the shrunk site.
+``a + (t/T)(b − a)`` and variance ``sigma_m² · t(T − t)/T`` per axis. Samples are clipped into
+the shrunk site. The follower flies the legs with the same turn limits as every method.
 
-Obstacles, as a naive walker treats them (it knows the obstacle map but plans nothing around
-it): targets closer than ``obstacle_margin_m`` to an obstacle are redrawn, and a bridge waypoint
-is skipped when the straight leg to it from the last kept waypoint comes that close to one; the
-next bridge starts at the last kept waypoint. The vehicle cuts corners when it turns, so it can
-still graze an obstacle; the run then ends as a collision. The walk never ends by itself: it
-flies until the distance budget.
+Obstacles, as a naive walker treats them (it knows the obstacle map and plans nothing around
+it): targets closer than ``obstacle_margin_m`` to an obstacle are redrawn, and before a new
+leg is taken the walker flies it in its head (the follower on the prior map, from the current
+pose to the leg's end): a leg that would come closer than ``obstacle_margin_m`` to an obstacle
+or the site edge, or that ends where the vehicle could not fly a full turning circle clear of
+them, is thrown away and a new target drawn, up to ``tries`` times. When every try fails the
+walker flies one loop on a clear turning circle at the end of its path and tries again from
+there; if no loop is clear either it takes the leg that got furthest, and may hit what it was
+heading for (the run then ends as a collision).
+The walk never ends by itself: it flies until the distance budget.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from uivnav.baselines.follower import FollowerConfig, WaypointFollower, turn_radius_m
+from uivnav.baselines.follower import FollowerConfig, Polyline, WaypointFollower, turn_radius_m
 from uivnav.baselines.lattice import Clearance
 from uivnav.errors import UivnavError
-from uivnav.sim.vehicle import Pose
+from uivnav.sim.controller import Observation
+from uivnav.sim.vehicle import Pose, step
 from uivnav.sim.world import SiteMap
 
 
@@ -54,8 +60,9 @@ class BBConfig:
     spacing_m: float = 4.0  # bridge sampled every this much of its straight-line length
     min_leg_m: float = 8.0  # targets at least this far from the last waypoint (when possible)
     edge_margin_m: float | None = None  # None: turn radius + 1 m
-    obstacle_margin_m: float = 2.0
-    follower: FollowerConfig = field(default_factory=FollowerConfig)
+    obstacle_margin_m: float = 1.0
+    tries: int = 20  # targets drawn per leg before the walker takes the best it found
+    follower: FollowerConfig = field(default_factory=lambda: FollowerConfig(lookahead_m=3.0))
 
     def __post_init__(self) -> None:
         if self.sigma_m < 0:
@@ -68,6 +75,8 @@ class BBConfig:
             raise UivnavError(f"edge_margin_m must be non-negative, got {self.edge_margin_m}")
         if self.obstacle_margin_m < 0:
             raise UivnavError(f"obstacle_margin_m must be non-negative, got {self.obstacle_margin_m}")
+        if self.tries < 1:
+            raise UivnavError(f"tries must be at least 1, got {self.tries}")
 
 
 class BrownianBridgeController(WaypointFollower):
@@ -86,10 +95,37 @@ class BrownianBridgeController(WaypointFollower):
         margin = min(margin, 0.45 * prior.width_m, 0.45 * prior.height_m)
         self.box = (margin, margin, prior.width_m - margin, prior.height_m - margin)
         self.clearance = Clearance(prior)
-        self.targets = []
+        self.targets: list[np.ndarray] = []
+        self.rejected = self.circles = 0
         self._last = self._start = np.array([start.x, start.y])
         self._start_clear = self.clearance.at(start.x, start.y)
         return self.more(rng)
+
+    def more(self, rng: np.random.Generator) -> np.ndarray:
+        """The next leg's waypoints: the first random bridge the walker would fly clear of
+        obstacles and the edge, else a clear loop, else the bridge that got furthest."""
+        best = None
+        for _ in range(self.bb.tries):
+            target = self._draw_target(rng)
+            points = self._bridge(target, rng)
+            flown, end = self._rehearse(points)
+            if end is not None and self._circle(end) is not None:
+                self.targets.append(target)
+                self._last = target
+                return points
+            self.rejected += 1
+            if best is None or flown > best[0]:
+                best = (flown, target, points)
+        _, end = self._rehearse(np.zeros((0, 2)))
+        loop = None if end is None else self._circle(end)
+        if loop is not None and self._rehearse(loop)[1] is not None:
+            self.circles += 1
+            self._last = loop[-1]
+            return loop
+        _, target, points = best
+        self.targets.append(target)
+        self._last = target
+        return points
 
     def _draw_target(self, rng: np.random.Generator) -> np.ndarray:
         x0, y0, x1, y1 = self.box
@@ -103,28 +139,49 @@ class BrownianBridgeController(WaypointFollower):
             fallback = p
         return fallback if fallback is not None else np.array([(x0 + x1) / 2, (y0 + y1) / 2])
 
-    def more(self, rng: np.random.Generator) -> np.ndarray:
-        """The next bridge's waypoints, from the last kept waypoint to a new random target."""
-        target = self._draw_target(rng)
-        self.targets.append(target)
+    def _bridge(self, target: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         duration = max(float(np.linalg.norm(target - self._last)), 1e-6)
         n = max(1, math.ceil(duration / self.bb.spacing_m))
         points = brownian_bridge(self._last, target, duration, n, self.bb.sigma_m, rng)[1:]
         x0, y0, x1, y1 = self.box
-        kept = []
-        for p in np.clip(points, (x0, y0), (x1, y1)):
-            if self._leg_clear(self._last, p):
-                kept.append(p)
-                self._last = p
-        return np.array(kept).reshape(-1, 2)
+        return np.clip(points, (x0, y0), (x1, y1))
 
-    def _leg_clear(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Whether the straight leg a→b keeps the margin (near a start closer to an obstacle than
-        the margin, a metre per metre from the start less)."""
-        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / 0.25))
-        for k in range(1, n + 1):
-            p = a + (b - a) * k / n
-            need = min(self.bb.obstacle_margin_m, self._start_clear + float(np.linalg.norm(p - self._start)))
-            if self.clearance.at(*p) < need:
-                return False
-        return True
+    def _rehearse(self, points: np.ndarray) -> tuple[float, Pose | None]:
+        """Fly the current path plus ``points`` in the head, from the current pose, to its end:
+        (metres flown, the end pose, or None when the flight broke the margin)."""
+        sim = copy.copy(self)
+        sim.path = Polyline(self.path.points)
+        sim.path.extend(points)
+        sim.more = lambda rng: None
+        pose, flown = self.pose, 0.0
+        start_clear, start = self._start_clear, self._start
+        margin = self.bb.obstacle_margin_m
+        remaining = sim.path.length - self._s
+        for _ in range(int(3 * remaining / self.vehicle.step_length_m) + 10):
+            action = WaypointFollower.act(sim, Observation(pose, 0, flown))
+            if sim.done():
+                break
+            result = step(self.prior, pose, action, self.vehicle)
+            if result.collided or result.out_of_site:
+                return flown, None
+            for x, y in result.path[::5, :2]:
+                need = min(margin, start_clear + math.hypot(x - start[0], y - start[1]))
+                if self.clearance.at(x, y) < need:
+                    return flown, None
+            pose, flown = result.pose, flown + result.distance_m
+        return flown, pose
+
+    def _circle(self, pose: Pose) -> np.ndarray | None:
+        """Waypoints of one full loop on a turning circle at ``pose`` that keeps the margin
+        everywhere (left circle first), or None when neither does."""
+        radius = 1.1 * turn_radius_m(self.vehicle)
+        p = np.array([pose.x, pose.y])
+        normal = np.array([-math.sin(pose.heading), math.cos(pose.heading)])
+        for side in (1.0, -1.0):
+            centre = p + side * radius * normal
+            start = math.atan2(p[1] - centre[1], p[0] - centre[0])
+            angles = start + side * np.linspace(0.0, 2 * math.pi, 25)[1:]
+            loop = centre + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            if all(self.clearance.at(x, y) >= self.bb.obstacle_margin_m for x, y in loop):
+                return loop
+        return None

@@ -151,20 +151,19 @@ class WaypointFollower:
         self.vehicle = vehicle
         self.rng = rng
         self.altitude_m = self.config.survey_altitude_m or prior.start.altitude_m
+        self.pose = start
+        self._s, self._stalled, self._done = 0.0, 0, False
         self.path = Polyline(np.array([[start.x, start.y]]))
         self.path.extend(self.plan(prior, start, rng))
-        self._s = 0.0
-        self._stalled = 0
-        self._done = False
 
     def done(self) -> bool:
         return self._done
 
     def act(self, obs: Observation) -> Action:
-        pose = obs.pose
+        pose = self.pose = obs.pose
         p = np.array([pose.x, pose.y])
         step, look = self.vehicle.step_length_m, self.config.lookahead_m
-        self._grow(look + step)
+        self._grow(self.horizon_m())  # the one place more() is asked, so replays are exact
         s = max(self._s, self.path.project(p, self._s - step, self._s + look + 2 * step))
         # A waypoint the vehicle cannot reach can hold the projection still: move past it.
         self._stalled = self._stalled + 1 if s - self._s < 0.25 * step else 0
@@ -180,13 +179,17 @@ class WaypointFollower:
         target = self.path.at(self._s + ahead)
         while self._in_turn_circle(p, pose.heading, target) and self._s + ahead < self.path.length:
             ahead += step
-            self._grow(ahead + step)
             target = self.path.at(self._s + ahead)
         if np.linalg.norm(target - p) < 1e-6:
             target = self.path.at(self.path.length)
         want = math.atan2(target[1] - p[1], target[0] - p[0])
         yaw_class = self.vehicle.actions.yaw_class_for(float(wrap_angle(want - pose.heading)))
         return Action(yaw_class, self._pitch_class(pose))
+
+    def horizon_m(self) -> float:
+        """How much path :meth:`act` wants ahead of the vehicle before it asks :meth:`more`."""
+        step = self.vehicle.step_length_m
+        return self.config.lookahead_m + 3 * step + 2 * turn_radius_m(self.vehicle)
 
     def _grow(self, ahead_m: float) -> None:
         """Ask :meth:`more` for waypoints until the path reaches ``ahead_m`` past the vehicle."""

@@ -229,6 +229,8 @@ class DeployLoop:
                     conform_frame(rgb, *self.frame_size, cfg.resize)  # wrong size: error, unarmed
                     self._commanding = True
                     self._prepare_vehicle()
+                    if callable(getattr(self.navigator, "reset", None)):
+                        self.navigator.reset()  # a new run: no smoothing state carried over
                     ticks, reason = self._control()
                 except KeyboardInterrupt:
                     reason = self._stop_reason or "interrupted"
@@ -484,7 +486,6 @@ def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 
         return MavlinkVehicle(
             MavlinkConfig(
                 connection=spec[len("mavlink:") :],
-                mode=mode or "ALT_HOLD",
                 connect_timeout_s=connect_timeout_s,
             )
         )

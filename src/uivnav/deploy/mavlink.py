@@ -67,7 +67,6 @@ class MavlinkConfig:
     """Where the autopilot is and how we talk to it. Defaults fit a BlueROV2 behind BlueOS."""
 
     connection: str = "udpin:0.0.0.0:14550"
-    mode: str = "ALT_HOLD"
     connect_timeout_s: float = 10.0
     command_timeout_s: float = 3.0
     gcs_heartbeat_hz: float = 1.0

@@ -63,7 +63,7 @@ class ExpertConfig:
     step_m: float = 1.0
     look_ahead_m: float = 14.0
     turn_steps: int = 3
-    swath_m: float = 1.5
+    swath_m: float = 1.0
     range_scale_m: float = 25.0
     danger_m: float = 7.0
     corridor_m: float = 1.5

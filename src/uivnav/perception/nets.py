@@ -4,11 +4,11 @@ Both nets take ``float32 (N, 3, H, W)`` RGB in ``[0, 1]`` (normalisation happens
 return ``(N, 1, H, W)`` at the input size: the depth net metres (``sigmoid · max_depth_m``), the
 segmentation net one OOI-vs-rest logit (the IR needs only the OOI; obstacles show in depth).
 
-Architecture: a stem conv (stride ``stem_stride``; two stride-2 convs for 4), then ``len(widths)`` levels of ``convs``
-3×3 conv-BN-ReLU blocks, each level after the first entered by a stride-2 conv; the decoder
-upsamples (nearest) to each skip's size, concatenates and convolves; a 1×1 head and a bilinear
-upsample back to the input size. A checkpoint is a dict holding the weights and everything
-needed to rebuild the net (see :func:`save_checkpoint`).
+Architecture: a stem conv (stride ``stem_stride``; two stride-2 convs for 4), then
+``len(widths)`` levels of ``convs`` 3×3 conv-BN-ReLU blocks, each level after the first entered
+by a stride-2 conv; the decoder upsamples (nearest) to each skip's size, concatenates and
+convolves; a 1×1 head and a bilinear upsample back to the input size. A checkpoint is a dict
+holding the weights and everything needed to rebuild the net (see :func:`save_checkpoint`).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class NetConfig:
     """Architecture and I/O of one perception net; defaults are the ``quick`` depth net."""
 
     kind: str = "depth"
-    widths: tuple[int, ...] = (16, 32, 64, 128)
+    widths: tuple[int, ...] = (8, 16, 32, 64, 128)
     stem_stride: int = 2
     convs: int = 2
     input_size: tuple[int, int] = (120, 160)  # (H, W)
@@ -70,7 +70,7 @@ PRESETS: dict[str, dict] = {
     # tests: a few hundred parameters
     "tiny": {"widths": (4, 8), "stem_stride": 1, "convs": 1},
     # 2 CPU cores: ≈ 2–3 ms per net per 160×120 frame with ONNX Runtime
-    "quick": {"widths": (16, 32, 64, 128), "stem_stride": 2, "convs": 2},
+    "quick": {"widths": (8, 16, 32, 64, 128), "stem_stride": 2, "convs": 2},
     # a GPU: a classic U-Net width at full resolution
     "paper": {"widths": (32, 64, 128, 256, 512), "stem_stride": 1, "convs": 2},
 }

@@ -12,11 +12,12 @@ import json
 import os
 import warnings
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from uivnav.errors import UivnavError
-from uivnav.perception.nets import Checkpoint, UNet, load_checkpoint
+
+if TYPE_CHECKING:
+    from uivnav.perception.nets import Checkpoint, UNet
 
 OPSET = 17
 META_KEY = "uivnav"
@@ -27,6 +28,7 @@ OUTPUT_NAMES = {"depth": "depth", "seg": "seg_logits"}
 def export_bytes(model: UNet, info: Checkpoint, opset: int = OPSET) -> bytes:
     """The ONNX model of ``model`` (eval mode, float32) with ``info``'s metadata embedded."""
     import onnx
+    import torch
 
     if opset < 17:
         raise UivnavError(f"opset must be ≥ 17, got {opset}")
@@ -67,6 +69,8 @@ def export_onnx(model: UNet, info: Checkpoint, path: str | Path, opset: int = OP
 
 def export_checkpoint(checkpoint: str | Path, path: str | Path | None = None) -> Path:
     """Export a ``.pt`` checkpoint to ONNX (default: the same name with ``.onnx``)."""
+    from uivnav.perception.nets import load_checkpoint
+
     model, info = load_checkpoint(checkpoint)
     return export_onnx(model, info, Path(path) if path else Path(checkpoint).with_suffix(".onnx"))
 

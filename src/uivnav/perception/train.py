@@ -48,6 +48,8 @@ class TrainConfig:
     data: str | None = None  # dataset folder (DESIGN.md format)
     out: str = "runs/perception"
     preset: str = "quick"
+    widths: tuple[int, ...] | None = None  # override the preset's net widths …
+    stem_stride: int | None = None  # … and stem stride
     epochs: int | None = None  # None: the preset's
     batch_size: int = 32
     lr: float = 1e-3
@@ -446,7 +448,9 @@ def train(cfg: TrainConfig, callback: Callable[[int, dict], None] | None = None)
     train_data = full.subset(train_idx).load(cfg.progress, "loading training frames")
     val_data = full.subset(val_idx).load(cfg.progress, "loading validation frames")
     h, w = train_data.rgb.shape[-2:]
-    net = preset(cfg.preset, cfg.task, input_size=(int(h), int(w)), max_depth_m=full.max_depth_m)
+    arch = {k: v for k, v in (("widths", cfg.widths), ("stem_stride", cfg.stem_stride)) if v}
+    size = (int(h), int(w))
+    net = preset(cfg.preset, cfg.task, input_size=size, max_depth_m=full.max_depth_m, **arch)
     oois = full.oois()
     info = {
         "data": str(cfg.data),

@@ -53,13 +53,13 @@ def _conv(cin: int, cout: int, k: int, s: int) -> nn.Sequential:
 
 
 def _features(backbone: str) -> nn.Module:
-    import torchvision
-
     if backbone == "small_cnn":
         return nn.Sequential(
             _conv(3, 16, 5, 2), _conv(16, 32, 3, 2), _conv(32, 64, 3, 2), _conv(64, 96, 3, 2),
             _conv(96, 128, 3, 1),
         )  # fmt: skip
+    import torchvision  # slow to import: only for the torchvision backbones
+
     if backbone == "mobilenet_v3_small":
         return torchvision.models.mobilenet_v3_small(weights=None).features
     net = getattr(torchvision.models, backbone)(weights=None)

@@ -280,7 +280,9 @@ class PipelineBench:
     ``backbones``: ``"default"`` means the shipped policy when ``models/manifest.json`` exists,
     else a random-init :data:`~uivnav.policy.model.DEFAULT_BACKBONE` (speed does not depend
     on the weights); other names are random-init policies of that backbone. Perception is the
-    shipped nets, else random-init ``perception_preset`` nets.
+    shipped nets, else random-init ``perception_preset`` nets. Each stage reports the median
+    and p90 wall-clock latency, the rate, and ``*_cpu_ms``, the median CPU time of this process
+    per frame (all its threads), which other processes on a shared machine do not inflate.
     """
 
     backbones: tuple[str, ...] = ("default", "resnet50")
@@ -291,6 +293,7 @@ class PipelineBench:
     height: int = 120
     perception_preset: str = "quick"
     seed: int = 0
+    models_dir: str = str(MODELS_DIR)
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -308,22 +311,25 @@ class PipelineBench:
 
 
 def _timings(fn, frames: list[np.ndarray], n: int, warmup: int, desc: str, progress: bool):
+    """Wall-clock and process-CPU milliseconds per call (CPU time ignores other processes)."""
     for i in range(warmup):
         fn(frames[i % len(frames)])
-    out = np.empty(n)
+    wall, cpu = np.empty(n), np.empty(n)
     for i in tqdm(range(n), desc=desc, unit="frame", disable=not progress, leave=False):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn(frames[i % len(frames)])
-        out[i] = (time.perf_counter() - t) * 1e3
-    return out
+        wall[i], cpu[i] = (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
+    return wall, cpu
 
 
-def _stats(ms: np.ndarray, prefix: str) -> dict:
-    med = float(np.median(ms))
+def _stats(timed: tuple[np.ndarray, np.ndarray], prefix: str) -> dict:
+    wall, cpu = timed
+    med = float(np.median(wall))
     return {
         f"{prefix}_ms": round(med, 3),
-        f"{prefix}_p90_ms": round(float(np.percentile(ms, 90)), 3),
+        f"{prefix}_p90_ms": round(float(np.percentile(wall, 90)), 3),
         f"{prefix}_hz": round(1000.0 / med, 1),
+        f"{prefix}_cpu_ms": round(float(np.median(cpu)), 3),
     }
 
 
@@ -339,11 +345,11 @@ def bench_pipeline(cfg: PipelineBench) -> dict:
     from uivnav.policy.model import DEFAULT_BACKBONE, PolicyConfig, PolicyMeta, PolicyNet
     from uivnav.policy.onnx_policy import export_onnx
 
-    shipped = (MODELS_DIR / MANIFEST).is_file()
+    shipped = (Path(cfg.models_dir) / MANIFEST).is_file()
     rng = np.random.default_rng(cfg.seed)
     frames = [rng.integers(0, 256, (cfg.height, cfg.width, 3), np.uint8) for _ in range(8)]
     if shipped:
-        default_nav = Navigator.default(threads=cfg.threads)
+        default_nav = Navigator.default(threads=cfg.threads, models_dir=cfg.models_dir)
         perception = default_nav.perception
     else:
         size = (cfg.height, cfg.width)
@@ -355,6 +361,7 @@ def bench_pipeline(cfg: PipelineBench) -> dict:
         "machine": platform.machine(),
         "onnxruntime_threads": cfg.threads,
         "frames": cfg.frames,
+        "load_average_1m": round(os.getloadavg()[0], 2),
         "perception": perception.describe(),
         "weights": "shipped models" if shipped else "random-init (no shipped models)",
         "target": {"hz": 30.0, "p90_ms": 33.0},

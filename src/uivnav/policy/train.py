@@ -188,7 +188,12 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         start_epoch = int(payload["epoch"])
         history = list(payload.get("history", []))
         best = payload.get("best")
-    elif cfg.init:
+    elif _latest_epoch(ckpt_dir) is not None:
+        raise UivnavError(
+            f"{str(out)!r} already holds a training run; continue it with resume (--resume) or "
+            "choose a new output folder"
+        )
+    if cfg.init:
         source = Path(cfg.init)
     if source is not None:
         model, src_meta = load_checkpoint(source)
@@ -278,7 +283,6 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             best = {"score": score, "epoch": epoch + 1}
             meta.metrics = dict(row)
             save_checkpoint(out / "policy.pt", model, meta)
-            _confusions(out, val, ev, actions, epoch + 1)
         meta_epoch = replace(meta, metrics=dict(row))
         save_checkpoint(
             ckpt_dir / f"epoch_{epoch + 1:03d}.pt",
@@ -299,6 +303,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
     from uivnav.policy.onnx_policy import export_onnx
 
     best_model, best_meta = load_checkpoint(out / "policy.pt")
+    _confusions(out, val, evaluate(best_model, val, cfg.loss, "cpu"), actions, best["epoch"])
     onnx_path = export_onnx(best_model, best_meta, out / "policy.onnx")
     pd.DataFrame(history).to_csv(out / "history.csv.tmp", index=False)
     os.replace(out / "history.csv.tmp", out / "history.csv")

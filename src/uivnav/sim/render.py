@@ -48,6 +48,8 @@ SAND_TILE = 256  # periodic sand texture tile (fine cells)
 SUN = np.array([0.35, 0.25, 0.90]) / np.linalg.norm([0.35, 0.25, 0.90])  # towards the sun
 AMBIENT = 0.35
 FADE_FRACTION = 0.25  # share of the range that fades into the veiling light
+SHADE_SCALE = 1.25  # shading is stored as uint8 · SHADE_SCALE / 255
+LUT_STEP_M = 0.005  # resolution of the attenuation look-up tables
 
 
 @dataclass(frozen=True)
@@ -69,16 +71,17 @@ class Scene:
     site: SiteMap
     seed: int
     fine_m: float
-    height: np.ndarray  # (Hf, Wf) float32 surface height without obstacles (m)
-    tex: np.ndarray  # (Hf, Wf, 4) float32 albedo R, G, B and top-surface shading
+    height: np.ndarray  # (Hf+2, Wf+2) float32 surface without obstacles (m), edge-padded
+    tex: np.ndarray  # (Hf+2, Wf+2, 4) uint8 albedo R, G, B and top-surface shading, padded
     classes: np.ndarray  # (rows, cols) uint8, south-up
     relief: np.ndarray  # (rows, cols) float32, south-up
     tile_height: np.ndarray  # (P, P) float32 periodic sand ripples (for off-site seabed)
-    tile_tex: np.ndarray  # (P, P, 4) float32
+    tile_tex: np.ndarray  # (P, P, 4) uint8
     levels: np.ndarray  # (L, Hb, Wb) float32 block maxima incl. obstacles
     level_dims: np.ndarray  # (L, 2) int64 rows, cols of each level
     max_height: float
     outside_max: float  # off-site sand never rises above this
+    min_height: float
 
 
 def _periodic_noise(rng: np.random.Generator, n: int, sigma_cells: float) -> np.ndarray:
@@ -249,8 +252,7 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
         mix = np.clip(0.5 + 0.6 * rust, 0.0, 1.0)[:, None]
         albedo[obst] = (dark * (1 - mix) + orange * mix) * (1.0 + 0.15 * streak)[:, None]
 
-    shade = _shading(height, f, periodic=False)
-    tex = np.concatenate([albedo, shade[..., None]], axis=-1).astype(np.float32)
+    tex = _rgba8(albedo, _shading(height, f, periodic=False))
 
     # max-mipmap: per block the highest point any ray position inside it can meet (bilinear
     # patches reach one cell beyond a block, hence the 3×3 filter first)
@@ -272,20 +274,34 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
         site=site,
         seed=seed,
         fine_m=f,
-        height=np.ascontiguousarray(height, np.float32),
-        tex=np.ascontiguousarray(tex),
+        height=np.ascontiguousarray(np.pad(height, 1, mode="edge"), np.float32),
+        tex=np.ascontiguousarray(np.pad(tex, ((1, 1), (1, 1), (0, 0)), mode="edge")),
         classes=classes,
         relief=relief,
         tile_height=np.ascontiguousarray(tile_h),
-        tile_tex=np.ascontiguousarray(tile_t),
+        tile_tex=_rgba8(tile_t[..., :3], tile_t[..., 3]),
         levels=stack,
         level_dims=np.array(dims, np.int64),
         max_height=float(envelope.max()),
         outside_max=float(edge.max() + np.abs(tile_h).max() + ENVELOPE_MARGIN_M),
+        min_height=float(min(height.min(), relief.min() - np.abs(tile_h).max())),
     )
 
 
+def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
+    """Albedo (…,3) in 0..1 and shading (…) in 0..SHADE_SCALE → uint8 RGBA."""
+    out = np.concatenate([albedo, shade[..., None] / SHADE_SCALE], axis=-1)
+    return np.ascontiguousarray(np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8))
+
+
 # --- the compiled kernel ---------------------------------------------------------------------
+# Grids are padded by one cell on every side (index = cell + 1) so bilinear lookups need no
+# clamping; textures are uint8 RGBA (albedo · 255, shading · 255 / SHADE_SCALE).
+
+# params: scalar inputs of the kernel, in this order
+P_FINE, P_RES, P_OBST_H, P_MAX_H, P_OUT_MAX, P_RANGE, P_STEP, P_SIGMA, P_LUT_Z0, P_STRIDE = range(
+    10
+)
 
 _U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _U64_M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -297,8 +313,8 @@ _U64_16 = np.uint64(0xFFFF)
 def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
     """Height of the rendered surface at (x, y) and the class of its site cell (0 off-site)."""
     rows, cols = classes.shape
-    u = x * inv_f - 0.5
-    v = y * inv_f - 0.5
+    u = x * inv_f + 0.5  # padded index space: cell centre i sits at u = i + 1
+    v = y * inv_f + 0.5
     i0 = int(math.floor(u))
     j0 = int(math.floor(v))
     fu = u - i0
@@ -306,13 +322,8 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
     ci = int(math.floor(x * inv_res))
     cj = int(math.floor(y * inv_res))
     if 0 <= ci < cols and 0 <= cj < rows:
-        hf, wf = height.shape
-        ia = min(max(i0, 0), wf - 1)
-        ib = min(max(i0 + 1, 0), wf - 1)
-        ja = min(max(j0, 0), hf - 1)
-        jb = min(max(j0 + 1, 0), hf - 1)
-        h = (height[ja, ia] * (1 - fu) + height[ja, ib] * fu) * (1 - fv) + (
-            height[jb, ia] * (1 - fu) + height[jb, ib] * fu
+        h = (height[j0, i0] * (1 - fu) + height[j0, i0 + 1] * fu) * (1 - fv) + (
+            height[j0 + 1, i0] * (1 - fu) + height[j0 + 1, i0 + 1] * fu
         ) * fv
         c = classes[cj, ci]
         if c == OBSTACLE:
@@ -329,27 +340,29 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
 @njit(cache=True, fastmath=True, inline="always")
 def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,)."""
-    u = x * inv_f - 0.5
-    v = y * inv_f - 0.5
+    u = x * inv_f + 0.5
+    v = y * inv_f + 0.5
     i0 = int(math.floor(u))
     j0 = int(math.floor(v))
     fu = u - i0
     fv = v - j0
     if 0.0 <= x < width_m and 0.0 <= y < height_m:
         src = tex
-        hf, wf = tex.shape[0], tex.shape[1]
-        ia = min(max(i0, 0), wf - 1)
-        ib = min(max(i0 + 1, 0), wf - 1)
-        ja = min(max(j0, 0), hf - 1)
-        jb = min(max(j0 + 1, 0), hf - 1)
+        ia, ib, ja, jb = i0, i0 + 1, j0, j0 + 1
     else:
         src = tile_tex
         p = tile_tex.shape[0]
         ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
+    w00, w01 = (1 - fu) * (1 - fv), fu * (1 - fv)
+    w10, w11 = (1 - fu) * fv, fu * fv
     for k in range(4):
-        out[k] = (src[ja, ia, k] * (1 - fu) + src[ja, ib, k] * fu) * (1 - fv) + (
-            src[jb, ia, k] * (1 - fu) + src[jb, ib, k] * fu
-        ) * fv
+        out[k] = (
+            w00 * np.float32(src[ja, ia, k])
+            + w01 * np.float32(src[ja, ib, k])
+            + w10 * np.float32(src[jb, ia, k])
+            + w11 * np.float32(src[jb, ib, k])
+        ) * (1.0 / 255.0)
+    out[3] *= SHADE_SCALE
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -371,22 +384,43 @@ def _enter_rect(px, py, dx, dy, width_m, height_m):
     return t0 if t0 <= t1 else 1e30
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _encode(val, gain, noise_sigma, seed, idx):
+    """Linear value → gamma-2 uint8 with gain and (if sigma > 0) hash-seeded Gaussian noise."""
+    v = math.sqrt(max(val * gain, 0.0))
+    if noise_sigma > 0.0:
+        z = seed + np.uint64(idx) * _U64_GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * _U64_M1
+        z = (z ^ (z >> np.uint64(27))) * _U64_M2
+        z = z ^ (z >> np.uint64(31))
+        u = (
+            float(z & _U64_16)
+            + float((z >> np.uint64(16)) & _U64_16)
+            + float((z >> np.uint64(32)) & _U64_16)
+            + float(z >> np.uint64(48))
+        ) / 65536.0
+        v += noise_sigma * (u - 2.0) * 1.7320508  # Irwin–Hall(4), scaled to unit variance
+    return np.uint8(min(max(v * 255.0 + 0.5, 0.0), 255.0))
+
+
 @njit(cache=True, fastmath=True)
 def _render_row(
     r, rays, rot, origin, height, tex, classes, relief, tile_h, tile_tex, levels, level_dims,
-    level_cells, f, res, obst_h, max_height, outside_max, max_range, fine_step, sun, optics,
-    light, noise_seed, noise_sigma, gain, rgb, depth, seg,
+    level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     """Render image row ``r`` into ``rgb``, ``depth`` and ``seg``."""
+    f, res, obst_h = params[P_FINE], params[P_RES], params[P_OBST_H]
+    max_height, outside_max, max_range = params[P_MAX_H], params[P_OUT_MAX], params[P_RANGE]
+    fine_step, noise_sigma, lut_z0 = params[P_STEP], params[P_SIGMA], params[P_LUT_Z0]
     img_w = rays.shape[1]
     rows, cols = classes.shape
     width_m, height_m = cols * res, rows * res
     n_levels = level_cells.shape[0]
-    inv_f, inv_res = 1.0 / f, 1.0 / res
-    inv_bm = np.empty(n_levels + 1)
+    inv_f, inv_res, inv_lut = 1.0 / f, 1.0 / res, 1.0 / LUT_STEP_M
+    n_lut_r, n_lut_z = lut_range.shape[0] - 1, lut_z.shape[0] - 1
+    inv_bm = np.zeros(n_levels + 1)  # the extra 0 stops climbing above the top level
     for k in range(n_levels):
         inv_bm[k] = inv_f / level_cells[k]
-    inv_bm[n_levels] = 0.0
     ox, oy, oz = origin[0], origin[1], origin[2]
     flat = AMBIENT + (1 - AMBIENT) * sun[2]
     fade_len = FADE_FRACTION * max_range
@@ -406,7 +440,7 @@ def _render_row(
         # above the surface on [0, s_lo]; f_lo = height above it at s_lo (< 0: not known).
         s = 0.0
         if dz < 0.0 and oz > max_height:
-            s = (oz - max_height) / (-dz)
+            s = (oz - max_height) * inv_ndz
         s_lo, f_lo, c_lo = s, -1.0, np.uint8(0)
         f_hi, c_hi = 0.0, np.uint8(0)
         lvl = n_levels - 1
@@ -422,7 +456,7 @@ def _render_row(
                 # off the site: sand no higher than outside_max until the ray enters the site
                 t_in = _enter_rect(px, py, dx, dy, width_m, height_m)
                 if pz > outside_max:
-                    t_down = (pz - outside_max) / (-dz) if dz < 0.0 else 1e30
+                    t_down = (pz - outside_max) * inv_ndz
                     if t_in >= 1e30 and t_down >= 1e30:
                         break
                     s_lo, f_lo = s, -1.0
@@ -463,7 +497,7 @@ def _render_row(
             s += step
             if above > 0.1:
                 lvl = 0
-        # --- refine: a few bisections, then an exact wall crossing or a secant step ---
+        # --- refine: bisect, then an exact wall crossing or a secant step ---
         bg_gain = min(max(1.0 + 0.6 * dz / dnorm, 0.4), 1.6)
         lo, hi, s_hit, wall = s_lo, s, s, False
         if hit:
@@ -473,7 +507,7 @@ def _render_row(
                     obst_h,
                 )  # fmt: skip
                 f_lo = max(oz + lo * dz - h, 1e-9)
-            n_bisect = 3
+            n_bisect = 1
             k = 0
             while k < n_bisect:
                 mid = 0.5 * (lo + hi)
@@ -487,17 +521,17 @@ def _render_row(
                 else:
                     lo, f_lo, c_lo = mid, above, cls
                 k += 1
-                if k == n_bisect and c_lo != c_hi and not (c_hi == OBSTACLE) and n_bisect < 12:
+                if k == n_bisect and c_lo != c_hi and c_hi != OBSTACLE and n_bisect < 12:
                     n_bisect = 12  # a class edge inside the bracket: localise it
             if c_hi == OBSTACLE and c_lo != OBSTACLE:
                 wall = True  # entered through a wall: it lies on a site-cell boundary
                 xl, yl, xh, yh = ox + lo * dx, oy + lo * dy, ox + hi * dx, oy + hi * dy
                 ci_lo, ci_hi = int(math.floor(xl * inv_res)), int(math.floor(xh * inv_res))
                 if ci_lo != ci_hi:
-                    s_hit = (max(ci_lo, ci_hi) * res - ox) / dx
+                    s_hit = (max(ci_lo, ci_hi) * res - ox) * inv_dx
                 else:
                     cj_lo, cj_hi = int(math.floor(yl * inv_res)), int(math.floor(yh * inv_res))
-                    s_hit = (max(cj_lo, cj_hi) * res - oy) / dy
+                    s_hit = (max(cj_lo, cj_hi) * res - oy) * inv_dy
                 s_hit = min(max(s_hit, lo), hi)
             elif c_lo != c_hi:
                 s_hit = hi
@@ -510,8 +544,9 @@ def _render_row(
             depth[r, c] = max_range
             seg[r, c] = SAND
             for k in range(3):
-                val = optics[2, k] * bg_gain
-                rgb[r, c, k] = _encode(val, gain[k], noise_sigma, noise_seed, pix + k)
+                rgb[r, c, k] = _encode(
+                    b_inf[k] * bg_gain, gain[k], noise_sigma, noise_seed, pix + k
+                )
             continue
         depth[r, c] = s_hit
         seg[r, c] = c_hi
@@ -533,52 +568,30 @@ def _render_row(
             above_base = pz - (h_top - obst_h)
             fouling = 0.55 + 0.45 * min(1.0, max(0.0, above_base / 1.5))
             shade = (AMBIENT + (1 - AMBIENT) * lam) / flat * fouling
-        rng_m = s_hit * dnorm
+        ir = min(int(s_hit * dnorm * inv_lut + 0.5), n_lut_r)
+        iz = min(max(int((pz - lut_z0) * inv_lut + 0.5), 0), n_lut_z)
         w = min(1.0, (max_range - s_hit) / fade_len)
         w = w * w * (3.0 - 2.0 * w)
         for k in range(3):
-            direct = (
-                texel[k] * shade * light[k] * math.exp(optics[3, k] * pz - optics[0, k] * rng_m)
-            )
-            back = optics[2, k] * (1.0 - math.exp(-optics[1, k] * rng_m))
-            val = w * (direct + back) + (1.0 - w) * optics[2, k] * bg_gain
+            direct = texel[k] * shade * lut_z[iz, k] * lut_range[ir, k]
+            val = w * (direct + lut_range[ir, 3 + k]) + (1.0 - w) * b_inf[k] * bg_gain
             rgb[r, c, k] = _encode(val, gain[k], noise_sigma, noise_seed, pix + k)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
 def _render_kernel(
     rays, rot, origin, height, tex, classes, relief, tile_h, tile_tex, levels, level_dims,
-    level_cells, f, res, obst_h, max_height, outside_max, max_range, fine_step, sun, optics,
-    light, noise_seed, noise_sigma, gain, row_stride, rgb, depth, seg,
+    level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     n = rays.shape[0]
+    stride = int(params[P_STRIDE])
     for i in prange(n):
         # rows are visited in a strided order so every thread gets sky, seabed and near rows
         _render_row(
-            (i * row_stride) % n, rays, rot, origin, height, tex, classes, relief, tile_h,
-            tile_tex, levels, level_dims, level_cells, f, res, obst_h, max_height, outside_max,
-            max_range, fine_step, sun, optics, light, noise_seed, noise_sigma, gain, rgb, depth,
-            seg,
+            (i * stride) % n, rays, rot, origin, height, tex, classes, relief, tile_h,
+            tile_tex, levels, level_dims, level_cells, params, sun, b_inf, lut_range, lut_z,
+            noise_seed, gain, rgb, depth, seg,
         )  # fmt: skip
-
-
-@njit(cache=True, fastmath=True)
-def _encode(val, gain, noise_sigma, seed, idx):
-    """Linear value → gamma-2 uint8 with gain and (if sigma > 0) hash-seeded Gaussian noise."""
-    v = math.sqrt(max(val * gain, 0.0))
-    if noise_sigma > 0.0:
-        z = seed + np.uint64(idx) * _U64_GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _U64_M1
-        z = (z ^ (z >> np.uint64(27))) * _U64_M2
-        z = z ^ (z >> np.uint64(31))
-        u = (
-            float(z & _U64_16)
-            + float((z >> np.uint64(16)) & _U64_16)
-            + float((z >> np.uint64(32)) & _U64_16)
-            + float(z >> np.uint64(48))
-        ) / 65536.0
-        v += noise_sigma * (u - 2.0) * 1.7320508
-    return np.uint8(min(max(v * 255.0 + 0.5, 0.0), 255.0))
 
 
 # --- the renderer ----------------------------------------------------------------------------
@@ -632,12 +645,28 @@ class Renderer:
 
     @water.setter
     def water(self, value: str | WaterType) -> None:
-        self._water = water_type(value)
-        self._optics = self._water.as_array().astype(np.float64)
-        # auto exposure at the seabed (z = 0, water_depth_m down), partial white balance
-        ref = np.exp(-self._optics[3] * self.site.water_depth_m)
-        # J at a hit at height z is albedo · shading · light · exp(K_d·z)
-        self._light = (ref / ref.max()) ** (1.0 - self.white_balance)
+        w = water_type(value)
+        beta_d, beta_b, b_inf, k_d = w.as_array().astype(np.float64)
+        # auto exposure at the seabed (z = 0, water_depth_m down) and a partial white balance;
+        # the light at a hit at height z is then light · exp(K_d·z)
+        ref = np.exp(-k_d * self.site.water_depth_m)
+        light = (ref / ref.max()) ** (1.0 - self.white_balance)
+        sc = self.scene
+        z = (
+            sc.min_height
+            - 0.5
+            + LUT_STEP_M * np.arange(int((sc.max_height - sc.min_height + 1.0) / LUT_STEP_M) + 2)
+        )
+        reach = self.camera.max_range_m * float(np.linalg.norm(self._rays, axis=-1).max()) + 1.0
+        r = LUT_STEP_M * np.arange(int(reach / LUT_STEP_M) + 2)[:, None]
+        self._water = w
+        self._b_inf = b_inf
+        self._lut_z = np.ascontiguousarray(light * np.exp(k_d * z[:, None]), np.float32)
+        self._lut_z0 = float(z[0])
+        self._lut_range = np.ascontiguousarray(
+            np.concatenate([np.exp(-beta_d * r), b_inf * (1.0 - np.exp(-beta_b * r))], axis=1),
+            np.float32,
+        )
 
     def render(self, pose: Pose, rng: np.random.Generator | None = None) -> Frame:
         """Render the camera view at ``pose``; ``rng`` adds sensor noise (None: noise-free)."""
@@ -649,16 +678,19 @@ class Renderer:
         else:
             gain = 1.0 + self.gain_jitter * (rng.normal() + 0.3 * rng.normal(size=3))
             seed, sigma = np.uint64(rng.integers(0, 2**63)), self.noise_sigma
+        sc, site = self.scene, self.site
+        params = np.array(
+            [sc.fine_m, site.resolution_m, site.obstacle_height_m, sc.max_height, sc.outside_max,
+             cam.max_range_m, self.fine_step, sigma, self._lut_z0, self._row_stride],
+        )  # fmt: skip
         rgb = np.empty((cam.height, cam.width, 3), np.uint8)
         depth = np.empty((cam.height, cam.width), np.float32)
         seg = np.empty((cam.height, cam.width), np.uint8)
-        sc = self.scene
         _render_kernel(
             self._rays, rot, np.array([pose.x, pose.y, pose.z]), sc.height, sc.tex, sc.classes,
             sc.relief, sc.tile_height, sc.tile_tex, sc.levels, sc.level_dims, self._level_cells,
-            sc.fine_m, self.site.resolution_m, self.site.obstacle_height_m, sc.max_height,
-            sc.outside_max, cam.max_range_m, self.fine_step, self._sun, self._optics,
-            self._light, seed, sigma, gain, self._row_stride, rgb, depth, seg,
+            params, self._sun, self._b_inf, self._lut_range, self._lut_z, seed, gain, rgb,
+            depth, seg,
         )  # fmt: skip
         return Frame(rgb, depth, seg)
 

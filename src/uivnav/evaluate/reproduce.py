@@ -1,0 +1,336 @@
+"""``uivnav reproduce``: the whole paper pipeline, stage by stage, resumable.
+
+Stages, in the data flow's order (each in its own folder under ``--out``):
+
+1. ``data_oyster``, ``data_rock`` — perception datasets rendered on procedurally generated
+   sites (never the benchmark scenarios).
+2. ``depth`` — the U-Net depth net (berHu), trained on the oyster data.
+3. ``seg_oyster``, ``seg_rock`` — one segmentation net per OOI kind (Jaccard). The rock net is
+   the only thing retrained for the domain-invariance experiment.
+4. ``policy_data`` — survey frames on other generated oyster sites; their IR is built by the
+   *trained* nets (what the policy sees in closed loop) and the expert labels them from the
+   simulator's ground truth.
+5. ``bc`` — behaviour cloning of the policy on that IR.
+6. ``dagger`` — DAgger rounds: the policy flies generated sites with the trained nets, the
+   expert labels what it saw, the policy is retrained.
+7. ``models`` — the ONNX models and ``manifest.json`` (the layout shipped in ``uivnav/models``).
+8. ``benchmark`` — every method on every scenario, with those models.
+
+A stage is skipped when its stamp matches its parameters and upstream stamps
+(:mod:`uivnav.evaluate.stages`); a killed run resumes at the stage it was in, and training
+stages resume from their last epoch checkpoint.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from uivnav.errors import UivnavError
+from uivnav.evaluate.stages import Stage, run_stages
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Sizes of one reproduction. ``quick`` fits 2 CPU cores; ``paper`` is the paper's sizes."""
+
+    width: int = 160
+    height: int = 120
+    perception_sites: int = 24
+    perception_frames: int = 50  # per site
+    rock_sites: int = 24
+    perception_preset: str = "quick"
+    perception_epochs: int = 12
+    policy_sites: int = 60
+    policy_frames: int = 80  # per site
+    policy_profile: str = "quick"
+    policy_epochs: int = 12
+    dagger_rounds: int = 2
+    dagger_profile: str = "quick"
+    dagger_sites: int = 8
+    dagger_epochs: int = 4
+    benchmark_seeds: int = 3
+    benchmark_scenarios: tuple[str, ...] = ()  # () = all six
+    benchmark_budget_m: float | None = None  # None = the per-site defaults
+
+
+PROFILES = {
+    "tiny": Profile(
+        width=64, height=48, perception_sites=2, perception_frames=6, rock_sites=2,
+        perception_preset="tiny", perception_epochs=1, policy_sites=2, policy_frames=8,
+        policy_profile="tiny", policy_epochs=1, dagger_rounds=1, dagger_profile="tiny",
+        dagger_sites=1, dagger_epochs=1, benchmark_seeds=1,
+        benchmark_scenarios=("e_shape", "rock_reef"), benchmark_budget_m=12.0,
+    ),  # fmt: skip
+    "quick": Profile(),
+    "paper": Profile(
+        perception_sites=40, perception_frames=50, rock_sites=40, perception_preset="paper",
+        perception_epochs=100, policy_sites=100, policy_frames=200, policy_profile="paper",
+        policy_epochs=100, dagger_rounds=3, dagger_profile="paper", dagger_sites=20,
+        dagger_epochs=10, benchmark_seeds=5,
+    ),  # fmt: skip
+}
+
+
+@dataclass
+class ReproduceConfig:
+    """``uivnav reproduce --profile tiny|quick|paper --out DIR [--device cpu|cuda] [--ship]``."""
+
+    out: str = "runs/reproduce"
+    profile: str = "quick"
+    device: str = "cpu"
+    seed: int = 0
+    ship: bool = False
+    models_dir: str = str(MODELS_DIR)
+    progress: bool = True
+    command: str = ""
+    sizes: Profile = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
+        if self.device not in ("cpu", "cuda"):
+            raise UivnavError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
+        self.sizes = PROFILES[self.profile]
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _copy_dataset(src: Path, dst: Path) -> None:
+    """A private copy of a dataset folder (DAgger appends to it)."""
+    if dst.exists():
+        return
+    tmp = dst.with_name(dst.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)
+    os.replace(tmp, dst)
+
+
+def build_stages(cfg: ReproduceConfig) -> list[Stage]:
+    """The pipeline's stages for ``cfg`` (see the module docstring)."""
+    from uivnav.perception.dataset import DatasetConfig, make_dataset, write_ir
+    from uivnav.perception.infer import Perception
+    from uivnav.perception.train import TrainConfig as PerceptionTrain
+    from uivnav.perception.train import train as train_perception
+
+    p, root = cfg.sizes, Path(cfg.out)
+    size = {"width": p.width, "height": p.height}
+
+    def dataset(ooi: str, sites: int, frames: int, seed: int):
+        def run(folder: Path) -> dict:
+            make_dataset(DatasetConfig(
+                out=str(folder), sites=sites, frames=frames, ooi=ooi, seed=seed,
+                progress=cfg.progress, **size,
+            ))  # fmt: skip
+            return {"frames": sites * frames, "sites": sites}
+
+        return run
+
+    def perception(task: str, data: str, ooi: str | None):
+        def run(folder: Path) -> dict:
+            result = train_perception(PerceptionTrain(
+                task=task, data=str(root / data), out=str(folder), preset=p.perception_preset,
+                epochs=p.perception_epochs, ooi=ooi, seed=cfg.seed, device=cfg.device,
+                progress=cfg.progress, command=cfg.command,
+            ))  # fmt: skip
+            print(result.report())
+            return {"onnx": str(result.onnx), "metrics": result.metrics}
+
+        return run
+
+    def policy_data(folder: Path) -> dict:
+        from uivnav.label.expert import AutolabelConfig, autolabel
+
+        make_dataset(DatasetConfig(
+            out=str(folder), sites=p.policy_sites, frames=p.policy_frames, ooi="oyster",
+            seed=cfg.seed + 3000, progress=cfg.progress, **size,
+        ))  # fmt: skip
+        nets = Perception.load(_onnx(root, "depth"), _onnx(root, "seg_oyster"))
+        write_ir(folder, nets, progress=cfg.progress)
+        summary = autolabel(AutolabelConfig(dataset=str(folder), progress=cfg.progress))
+        return {"frames": summary["frames"], "labelled": summary["labelled"]}
+
+    def bc(folder: Path) -> dict:
+        from uivnav.policy.train import TrainConfig, train_policy
+
+        result = train_policy(TrainConfig(
+            dataset=str(root / "policy_data"), out=str(folder), profile=p.policy_profile,
+            epochs=p.policy_epochs, device=cfg.device, seed=cfg.seed, command=cfg.command,
+            progress=cfg.progress, resume=(folder / "checkpoints").is_dir(),
+        ))  # fmt: skip
+        return {"policy": str(result.policy_path), "metrics": result.metrics}
+
+    def dagger(folder: Path) -> dict:
+        from uivnav.policy.dagger import DaggerConfig, run_dagger
+
+        data = folder / "dataset"
+        _copy_dataset(root / "policy_data", data)
+        bc_policy = json.loads((root / "bc" / "stage.json").read_text())["result"]["policy"]
+        result = run_dagger(DaggerConfig(
+            dataset=str(data), out=str(folder / "runs"), rounds=p.dagger_rounds,
+            profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites,
+            epochs=p.dagger_epochs, controller="nets", depth_model=str(_onnx(root, "depth")),
+            seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
+            train={"device": cfg.device}, command=cfg.command, progress=cfg.progress,
+        ))  # fmt: skip
+        return {"policy": str(result.policy_path), "rounds": result.rows}
+
+    def models(folder: Path) -> dict:
+        return write_models(root, folder, cfg)
+
+    def benchmark(folder: Path) -> dict:
+        from uivnav.evaluate.benchmark import BenchmarkConfig, run_benchmark
+
+        bench = BenchmarkConfig(
+            scenarios=list(p.benchmark_scenarios) or None, seeds=p.benchmark_seeds,
+            budget_m=p.benchmark_budget_m, out=str(folder / "results"),
+            models_dir=str(root / "models"), camera_size=(p.width, p.height),
+            progress=cfg.progress, command=cfg.command,
+        )  # fmt: skip
+        summary = run_benchmark(bench)
+        return {"summary": str(folder / "results" / "summary.json"), "headline": summary}
+
+    sized = asdict(p)
+    perc = {k: sized[k] for k in ("width", "height", "perception_preset", "perception_epochs")}
+    return [
+        Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
+                                     cfg.seed + 1000), {**size, "sites": p.perception_sites,
+                                     "frames": p.perception_frames, "seed": cfg.seed}),
+        Stage("data_rock", dataset("rock", p.rock_sites, p.perception_frames, cfg.seed + 2000),
+              {**size, "sites": p.rock_sites, "frames": p.perception_frames, "seed": cfg.seed}),
+        Stage("depth", perception("depth", "data_oyster", None), perc, ("data_oyster",)),
+        Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
+        Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
+        Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
+              "frames": p.policy_frames, "seed": cfg.seed}, ("depth", "seg_oyster")),
+        Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
+              ("policy_data",)),
+        Stage("dagger", dagger, {k: sized[k] for k in ("dagger_rounds", "dagger_profile",
+              "dagger_sites", "dagger_epochs")}, ("bc",)),
+        Stage("models", models, {}, ("depth", "seg_oyster", "seg_rock", "dagger")),
+        Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
+              "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),
+    ]  # fmt: skip
+
+
+def _onnx(root: Path, stage: str) -> Path:
+    return Path(json.loads((root / stage / "stage.json").read_text())["result"]["onnx"])
+
+
+def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
+    """Collect the final ONNX models into ``folder`` with a manifest (the shipped layout)."""
+    from uivnav.policy.model import load_checkpoint
+    from uivnav.policy.onnx_policy import export_onnx
+
+    stamps = {s: json.loads((root / s / "stage.json").read_text()) for s in
+              ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock", "policy_data",
+               "bc", "dagger")}  # fmt: skip
+    policy_pt = Path(stamps["dagger"]["result"]["policy"])
+    files = {
+        "depth.onnx": _onnx(root, "depth"),
+        "seg_oyster.onnx": _onnx(root, "seg_oyster"),
+        "seg_rock.onnx": _onnx(root, "seg_rock"),
+    }
+    for name, src in files.items():
+        shutil.copyfile(src, folder / name)
+    export_onnx(*load_checkpoint(policy_pt), folder / "policy.onnx")
+    names = [*files, "policy.onnx"]
+    manifest = {
+        "policy": "policy.onnx",
+        "perception": {
+            "oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx"},
+            "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx"},
+        },
+        "command": cfg.command,
+        "profile": cfg.profile,
+        "commit": _git_commit(),
+        "data_sizes": {
+            "depth_and_seg_oyster_frames": stamps["data_oyster"]["result"]["frames"],
+            "seg_rock_frames": stamps["data_rock"]["result"]["frames"],
+            "policy_labelled_frames": stamps["policy_data"]["result"]["labelled"],
+            "dagger_rounds": stamps["dagger"]["result"]["rounds"],
+        },
+        "validation": {
+            "depth": stamps["depth"]["result"]["metrics"],
+            "seg_oyster": stamps["seg_oyster"]["result"]["metrics"],
+            "seg_rock": stamps["seg_rock"]["result"]["metrics"],
+            "policy_bc": stamps["bc"]["result"]["metrics"],
+        },
+        "sha256": {name: sha256(folder / name) for name in names},
+    }
+    tmp = folder / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=2, default=str))
+    os.replace(tmp, folder / "manifest.json")
+    return {"files": names}
+
+
+def ship(models: Path, dest: Path) -> None:
+    """Replace the package's shipped models with a reproduction's ``models`` folder."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in dest.iterdir():
+        if f.suffix in (".onnx", ".json"):
+            f.unlink()
+    for f in models.iterdir():
+        if f.suffix in (".onnx", ".json"):
+            shutil.copyfile(f, dest / f.name)
+
+
+def reproduce(cfg: ReproduceConfig) -> dict:
+    """Run every stage (skipping current ones), write ``report.md``, optionally ship."""
+    root = Path(cfg.out)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UivnavError(f"cannot create output folder {str(root)!r} ({exc.strerror})") from None
+    cfg = replace(cfg, command=cfg.command or " ".join(["uivnav", *sys.argv[1:]]))
+    results = run_stages(build_stages(cfg), root)
+    report = write_report(root, cfg, results)
+    if cfg.ship:
+        ship(root / "models", Path(cfg.models_dir))
+    return {"report": str(report), "stages": list(results)}
+
+
+def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
+    """``report.md``: per-stage figures and the benchmark report."""
+    lines = [f"# UIVNav reproduction ({cfg.profile} profile)", "", f"Command: `{cfg.command}`", ""]
+    for name in ("depth", "seg_oyster", "seg_rock", "bc"):
+        metrics = results.get(name, {}).get("metrics", {})
+        shown = {k: round(v, 3) for k, v in metrics.items() if isinstance(v, float)}
+        lines.append(f"- **{name}** held-out: {shown}")
+    rounds = results.get("dagger", {}).get("rounds", [])
+    if rounds:
+        lines += ["", "## DAgger", "", "| round | OOI fraction | collisions | path (m) |",
+                  "|---|---|---|---|"]  # fmt: skip
+        for r in rounds:
+            lines.append(
+                f"| {r['round']} | {r['eval_ooi_fraction']:.3f} | {r['eval_collisions']} | "
+                f"{r['eval_path_m']:.1f} |"
+            )
+    bench = root / "benchmark" / "results" / "report.md"
+    if bench.is_file():
+        lines += ["", bench.read_text()]
+    path = root / "report.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+    return path
