@@ -45,7 +45,151 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
+def _add_render(sub) -> None:
+    p = sub.add_parser(
+        "render",
+        help="render camera frames (RGB, depth, seg) along a short path, and a top-down map",
+        description="Render FRAMES frames one STEP metre apart along the start heading (stopping "
+        "short of obstacles and the site edge) into OUT/rgb, OUT/depth (16-bit mm), OUT/seg, "
+        "OUT/panel (RGB | depth | seg side by side) and OUT/topdown.png. Example: uivnav render "
+        "--scenario rock_reef --out runs/render --water coastal_3C",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--scenario", help="a benchmark scenario (see uivnav scenarios)")
+    where.add_argument("--world", help="a site-map YAML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--frames", type=int, default=4, help="frames to render (default 4)")
+    p.add_argument("--step", type=float, default=1.0, help="metres between frames (default 1)")
+    p.add_argument("--water", default="coastal_1C", help="water type (default coastal_1C)")
+    p.add_argument("--seed", type=int, default=0, help="scene detail and sensor-noise seed")
+    p.add_argument("--width", type=int, default=160, help="image width in px (default 160)")
+    p.add_argument("--height", type=int, default=120, help="image height in px (default 120)")
+    p.add_argument(
+        "--start",
+        metavar="X,Y,HEADING,ALT",
+        help="start pose instead of the site's: metres, degrees CCW from east, metres",
+    )
+    p.add_argument("--no-noise", action="store_true", help="no sensor noise")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_render(args) -> int:
+    from pathlib import Path
+
+    from uivnav.sim.camera import CameraConfig
+    from uivnav.sim.render import RenderJob, render_job
+    from uivnav.sim.scenarios import scenario
+    from uivnav.sim.world import StartPose, load_site
+
+    site = scenario(args.scenario) if args.scenario else load_site(args.world)
+    if args.start:
+        try:
+            x, y, heading, alt = (float(v) for v in args.start.split(","))
+        except ValueError:
+            raise UivnavError(
+                f"--start must be X,Y,HEADING,ALT numbers, got {args.start!r}"
+            ) from None
+        site = site.with_start(StartPose(x, y, heading, alt))
+    job = RenderJob(
+        site=site, out=Path(args.out), frames=args.frames, water=args.water, seed=args.seed,
+        camera=CameraConfig(width=args.width, height=args.height), step_m=args.step,
+        noise=not args.no_noise,
+    )  # fmt: skip
+    paths = render_job(job)
+    print(f"wrote {len(paths)} files to {args.out} (panel/, rgb/, depth/, seg/, topdown.png)")
+    return 0
+
+
+# ``uivnav bench TARGET``: each entry adds one TARGET sub-parser to the bench group. Stages add
+# theirs below their own section with ``BENCH_TARGETS.append(_bench_<target>)``; name them
+# ``_bench_*`` (build_parser calls every ``_add_*``).
+BENCH_TARGETS: list = []
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="speed benchmarks (render, ...), written as JSON")
+    targets = p.add_subparsers(dest="target", required=True, metavar="TARGET")
+    for add_target in BENCH_TARGETS:
+        add_target(targets)
+
+
+def _bench_render(targets) -> None:
+    p = targets.add_parser(
+        "render",
+        help="frames/s of RGB + depth + seg rendering over grid_world",
+        description="Render a fixed flight over grid_world (after a warm-up) and report "
+        "render_fps = 1 / median frame time, with RGB, depth, seg and sensor noise.",
+    )
+    p.add_argument("--json", help="also write the result to this JSON file")
+    p.add_argument("--frames", type=int, default=300, help="timed frames (default 300)")
+    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
+    p.add_argument("--width", type=int, default=160)
+    p.add_argument("--height", type=int, default=120)
+    p.set_defaults(func=_run_bench_render)
+
+
+def _run_bench_render(args) -> int:
+    import json
+    from pathlib import Path
+
+    from uivnav.sim.render import RenderBench, bench_render
+
+    cfg = RenderBench(frames=args.frames, warmup=args.warmup, width=args.width, height=args.height)
+    print(json.dumps(bench_render(cfg, Path(args.json) if args.json else None)))
+    return 0
+
+
+BENCH_TARGETS.append(_bench_render)
+
+
 # --- baselines / evaluate --------------------------------------------------------------------
+
+
+def _add_benchmark(sub) -> None:
+    p = sub.add_parser(
+        "benchmark",
+        help="fly every method on every site and seed; write metrics, summary, report, plots",
+    )
+    p.add_argument(
+        "--scenario",
+        action="extend",
+        nargs="+",
+        metavar="NAME",
+        help="benchmark scenario(s) (default: all six unless --world is given)",
+    )
+    p.add_argument(
+        "--world", action="extend", nargs="+", metavar="FILE", help="site-map YAML file(s)"
+    )
+    p.add_argument(
+        "--methods",
+        type=_parse_methods,
+        help="comma-separated, e.g. bcd,bb (default: every available method)",
+    )
+    p.add_argument("--seeds", type=int, default=5, help="seeds per site and method (default 5)")
+    p.add_argument(
+        "--budget-m",
+        type=float,
+        help="distance budget in metres (default: 2 × each site's diagonal)",
+    )
+    p.add_argument("--out", default="runs/benchmark", help="output folder (replaced when done)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--models-dir", help="trained models for the learned methods")
+    p.set_defaults(func=_cmd_benchmark)
+
+
+def _cmd_benchmark(args) -> int:
+    from uivnav.evaluate.benchmark import BenchmarkConfig, run_benchmark
+
+    cfg = BenchmarkConfig(
+        scenarios=args.scenario, worlds=args.world, methods=args.methods, seeds=args.seeds,
+        budget_m=args.budget_m, out=args.out, workers=args.workers, models_dir=args.models_dir,
+    )  # fmt: skip
+    summary = run_benchmark(cfg)
+    for method, h in summary["headline"].items():
+        ratio = h["ooi_fraction_vs_bcd"]
+        print(f"{method:14s} OOI fraction {ratio:.2f}× BCD's" if ratio is not None else method)
+    print(f"wrote {args.out}/metrics.csv, summary.json, report.md and plots")
+    return 0
 
 
 # --- perception ------------------------------------------------------------------------------
@@ -55,9 +199,9 @@ def _perception_command(args) -> str:
     """The command line of a perception run, rebuilt from the parsed arguments."""
     import shlex
 
-    parts = ["uivnav", args.command]
+    parts = ["uivnav", args.command] + ([args.target] if getattr(args, "target", None) else [])
     for key, value in vars(args).items():
-        if key in ("func", "command") or value is None or value is False:
+        if key in ("func", "command", "target") or value is None or value is False:
             continue
         flag = "--" + key.replace("_", "-")
         parts += [flag] if value is True else [flag, str(value)]
@@ -261,6 +405,53 @@ def _run_perception_panel(args) -> int:
     perception = _perception_source(args)
     print(f"wrote {stages_panel(perception, args.data, args.out, args.frames, args.seed)}")
     return 0
+
+
+def _bench_perception(targets) -> None:
+    p = targets.add_parser(
+        "perception",
+        help="ms per 160×120 frame of depth + seg (ONNX Runtime) and of the IR",
+        description="Time depth + segmentation through ONNX Runtime (intra-op threads 2) and "
+        "Algorithm 1 per frame, after a warm-up; report median, p90 and min milliseconds. "
+        "Without models, freshly initialised nets of --preset are timed (speed does not depend "
+        "on the weights; the JSON says 'weights': 'random-init').",
+    )
+    p.add_argument("--json", help="also write the result to this JSON file")
+    p.add_argument("--depth-model", help="depth net (.pt/.onnx); default: random-init")
+    p.add_argument("--seg-model", help="segmentation net (.pt/.onnx); default: random-init")
+    p.add_argument("--preset", choices=("tiny", "quick", "paper"), default="quick")
+    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
+    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
+    p.add_argument("--threads", type=int, default=2, help="ONNX Runtime intra-op threads")
+    p.add_argument("--width", type=int, default=160)
+    p.add_argument("--height", type=int, default=120)
+    p.set_defaults(func=_run_bench_perception)
+
+
+def _run_bench_perception(args) -> int:
+    import json
+    import os
+    from pathlib import Path
+
+    from uivnav.perception.infer import PerceptionBench, bench_perception
+
+    cfg = PerceptionBench(
+        depth_model=args.depth_model, seg_model=args.seg_model, preset=args.preset,
+        width=args.width, height=args.height, frames=args.frames, warmup=args.warmup,
+        threads=args.threads,
+    )  # fmt: skip
+    result = {**bench_perception(cfg), "command": _perception_command(args)}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        out = Path(args.json)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    return 0
+
+
+BENCH_TARGETS.append(_bench_perception)
 
 
 # --- label -----------------------------------------------------------------------------------
@@ -516,7 +707,111 @@ def _run_dagger(args) -> int:
     return 0
 
 
+def _bench_pipeline(targets) -> None:
+    p = targets.add_parser(
+        "pipeline",
+        help="latency of one RGB frame → depth + seg → IR → policy → action",
+        description="Time the Navigator on 160×120 frames with ONNX Runtime: pipeline_ms "
+        "(median), pipeline_p90_ms, pipeline_hz for the default backbone (top-level keys) and "
+        "for every backbone asked for (by_backbone). Uses the shipped models when "
+        "src/uivnav/models/manifest.json exists, else random-init nets (same speed).",
+    )
+    p.add_argument("--json", help="also write the result to this JSON file")
+    p.add_argument("--backbones", default="default,resnet50",
+                   help="comma-separated: default, small_cnn, mobilenet_v3_small, resnet18, "
+                   "resnet50 (default: default,resnet50)")  # fmt: skip
+    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
+    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
+    p.add_argument("--threads", type=int, default=1, help="ONNX Runtime threads per model")
+    p.add_argument("--width", type=int, default=160)
+    p.add_argument("--height", type=int, default=120)
+    p.set_defaults(func=_run_bench_pipeline)
+
+
+def _run_bench_pipeline(args) -> int:
+    import json
+    from pathlib import Path
+
+    from uivnav.policy.navigator import PipelineBench, bench_pipeline
+
+    cfg = PipelineBench(
+        backbones=tuple(_parse_methods(args.backbones)), frames=args.frames, warmup=args.warmup,
+        threads=args.threads, width=args.width, height=args.height,
+    )  # fmt: skip
+    print(json.dumps(bench_pipeline(cfg, Path(args.json) if args.json else None), indent=2))
+    return 0
+
+
+BENCH_TARGETS.append(_bench_pipeline)
+
+
 # --- reproduce -------------------------------------------------------------------------------
+
+
+def _add_survey(sub) -> None:
+    p = sub.add_parser(
+        "survey",
+        help="fly one controller over a site: trajectory map, metrics, optional video",
+        description="Fly CONTROLLER (a benchmark method: uivnav, uivnav-gt-ir, expert, bcd, bb, "
+        "random) over a scenario or a site-map file and write OUT/trajectory.png and "
+        "OUT/metrics.json; with --video FILE (.gif or .mp4) also an animation of the camera "
+        "frame, the IR and the map with the trajectory so far.",
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scenario", default=None, help="a benchmark scenario (default e_shape)")
+    where.add_argument("--world", help="a site-map YAML file")
+    p.add_argument("--controller", default="random")
+    p.add_argument("--out", default="runs/survey")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget-m", type=float, default=None, help="distance budget (m)")
+    p.add_argument("--video", default=None, help="write an animation (.gif or .mp4)")
+    p.add_argument("--fps", type=int, default=8)
+    p.add_argument("--models-dir", default=None, help="models folder (default: shipped)")
+    p.set_defaults(func=_cmd_survey)
+
+
+def _cmd_survey(args) -> int:
+    from uivnav.evaluate.survey import SurveyConfig, survey
+
+    m = survey(SurveyConfig(
+        scenario=None if args.world else (args.scenario or "e_shape"), world=args.world,
+        controller=args.controller, out=args.out, seed=args.seed, budget_m=args.budget_m,
+        video=args.video, fps=args.fps, models_dir=args.models_dir,
+    ))  # fmt: skip
+    print(
+        f"{m['controller']} on {m['site']}: {m['path_length_m']:.1f} m flown, "
+        f"{m['ooi_distance_m']:.1f} m over OOI ({100 * m['ooi_fraction']:.1f}%), "
+        f"OOI coverage {100 * m['ooi_coverage']:.1f}%, collisions {m['collisions']}, "
+        f"ended by {m['termination']}; wrote {args.out}/trajectory.png, metrics.json"
+        + (f", {args.video}" if args.video else "")
+    )
+    return 0
+
+
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="the whole paper pipeline, stage by stage (resumable), then the benchmark",
+        description="Datasets → depth and segmentation nets → IR → expert labels → behaviour "
+        "cloning → DAgger → models → benchmark, each stage skipped when its outputs match its "
+        "inputs. quick fits 2 CPU cores; paper uses the paper's sizes (ResNet-50; use a GPU).",
+    )
+    p.add_argument("--profile", default="quick", help="tiny | quick | paper")
+    p.add_argument("--out", default="runs/reproduce")
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ship", action="store_true", help="copy the models into the package")
+    p.set_defaults(func=_cmd_reproduce)
+
+
+def _cmd_reproduce(args) -> int:
+    from uivnav.evaluate.reproduce import ReproduceConfig, reproduce
+
+    result = reproduce(ReproduceConfig(
+        out=args.out, profile=args.profile, device=args.device, seed=args.seed, ship=args.ship,
+    ))  # fmt: skip
+    print(f"wrote {result['report']}")
+    return 0
 
 
 # --- deploy ----------------------------------------------------------------------------------

@@ -84,3 +84,12 @@ def test_bench_random_init_and_trained(trained):
                         frames=5, warmup=1)
     )  # fmt: skip
     assert res["weights"]["depth"].endswith("depth.pt") and "torch_eager_ms" not in res
+
+
+def test_bench_command(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    argv = ["bench", "perception", "--json", str(out), "--preset", "tiny", "--frames", "5"]
+    assert main([*argv, "--warmup", "1", "--width", "32", "--height", "24", "--threads", "1"]) == 0
+    res = json.loads(out.read_text())
+    assert {"perception_ms", "perception_p90_ms", "ir_ms"} <= set(res)
+    assert res["weights"] == "random-init" and res["command"].startswith("uivnav bench perception")

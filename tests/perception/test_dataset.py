@@ -101,6 +101,8 @@ def test_trajectory_stays_free(half_ooi_site, dataset_config):
     for p in poses:
         assert half_ooi_site.inside(p.x, p.y)
         assert half_ooi_site.class_at(p.x, p.y) != OBSTACLE
+        dx, dy = max(14.0 - p.x, 0.0, p.x - 16.0), max(1.0 - p.y, 0.0, p.y - 3.0)
+        assert np.hypot(dx, dy) >= 1.0  # 1 m clear of the obstacle block
         assert abs(np.degrees(p.pitch)) <= 15.0
         assert 0.3 <= p.z - half_ooi_site.surface_height(p.x, p.y) <= 4.0 + 1e-6
 

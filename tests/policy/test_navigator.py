@@ -129,11 +129,14 @@ def test_bad_frames_hold_course_and_log_never_raise(policy_path, caplog, case):
 
 def test_bad_ir_holds_and_repeated_warnings_are_rate_limited(policy_path, caplog):
     nav = Navigator(FakePerception(*_frame()), policy_path)
+    nav.act(RGB)
+    assert nav.last_ir is not None
     with caplog.at_level(logging.WARNING, logger="uivnav.policy.navigator"):
         for _ in range(150):
             assert nav.act_ir(np.zeros((H + 1, W, 3), np.uint8)) == HOLD
     assert nav.bad_frames == 150 and len(caplog.records) == 2  # bad frames 1 and 101
     assert "IR must be uint8 (24, 32, 3)" in nav.last_warning
+    assert nav.last_ir is None and nav.last_probs is None  # nothing stale from the good frame
 
 
 def test_controllers_use_rgb_or_ground_truth(policy_path):
@@ -150,28 +153,55 @@ def test_controllers_use_rgb_or_ground_truth(policy_path):
     assert np.array_equal(gt.navigator.last_ir, nav.last_ir)
 
 
-def test_default_loads_the_manifest_models(policy_path, tmp_path):
-    with pytest.raises(UivnavError, match="manifest.json' is missing"):
-        Navigator.default(models_dir=tmp_path)
+@pytest.fixture(scope="module")
+def shipped_dir(policy_path, tmp_path_factory):
+    """A models folder like src/uivnav/models: tiny nets, the policy and manifest.json."""
     from uivnav.perception.nets import Checkpoint, build, preset
     from uivnav.perception.onnx_io import export_onnx as export_net
 
+    root = tmp_path_factory.mktemp("models")
     for kind in ("depth", "seg"):
         cfg = preset("tiny", kind, input_size=(H, W))
-        export_net(build(cfg, 0), Checkpoint(cfg), tmp_path / f"{kind}.onnx")
-    (tmp_path / "policy.onnx").write_bytes(policy_path.read_bytes())
+        export_net(build(cfg, 0), Checkpoint(cfg), root / f"{kind}.onnx")
+    (root / "policy.onnx").write_bytes(policy_path.read_bytes())
     manifest = {
         "policy": "policy.onnx",
         "perception": {"oyster": {"depth": "depth.onnx", "seg": "seg.onnx"}},
     }
-    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    nav = Navigator.default("oyster", models_dir=tmp_path, threads=1)
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    return root
+
+
+def test_default_loads_the_manifest_models(shipped_dir, tmp_path):
+    with pytest.raises(UivnavError, match="manifest.json' is missing"):
+        Navigator.default(models_dir=tmp_path)
+    nav = Navigator.default("oyster", models_dir=shipped_dir)
     assert isinstance(nav.perception, Perception)
     rgb = np.random.default_rng(0).integers(0, 256, (H, W, 3), np.uint8)
     action = nav.act(rgb)
     assert isinstance(action, Action) and nav.last_ir is not None and nav.bad_frames == 0
     with pytest.raises(UivnavError, match="for ooi 'rock'"):
-        Navigator.default("rock", models_dir=tmp_path)
+        Navigator.default("rock", models_dir=shipped_dir)
+
+
+def test_benchmark_methods_fly_the_shipped_models(shipped_dir, tmp_path):
+    from uivnav.evaluate.benchmark import METHODS, MethodContext
+    from uivnav.sim.camera import CameraConfig
+    from uivnav.sim.world import SiteMap
+
+    site = SiteMap("s", np.zeros((20, 20), np.uint8), 0.5)
+    ctx = MethodContext(site, CameraConfig(), VehicleConfig(), 0, str(shipped_dir))
+    depth, seg = _frame(5)
+    big = (np.kron(depth, np.ones((2, 2), np.float32)), np.kron(seg, np.ones((2, 2), np.uint8)))
+    obs = Observation(Pose(1, 1, 5), 0, 0.0, np.zeros((2 * H, 2 * W, 3), np.uint8), *big)
+    for name in ("uivnav", "uivnav-gt-ir"):
+        spec = METHODS[name]
+        assert spec.unavailable(str(shipped_dir)) is None
+        assert "missing" in spec.unavailable(str(tmp_path))
+        ctrl = spec.build(ctx)
+        assert ctrl.name == name and ctrl.needs_frames
+        ctrl.reset(site, obs.pose, VehicleConfig(), np.random.default_rng(0))
+        assert isinstance(ctrl.act(obs), Action) and ctrl.navigator.bad_frames == 0
 
 
 def test_pipeline_bench_reports_the_contract_keys(tmp_path):

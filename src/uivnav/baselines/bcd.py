@@ -34,13 +34,15 @@ import shapely
 from scipy import ndimage
 from shapely.geometry import LineString, box
 
-from uivnav.baselines.follower import FollowerConfig, WaypointFollower, turn_radius_m
+from uivnav.baselines.follower import FollowerConfig, WaypointFollower
 from uivnav.baselines.lattice import Clearance, lattice_transit
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.metrics import MetricsAccumulator, footprint_half_width, in_view
 from uivnav.sim.vehicle import Pose, VehicleConfig
 from uivnav.sim.world import OBSTACLE, SiteMap
+
+ESCAPE_EXPANSIONS = 8000  # search budget for "can the vehicle turn round from this lane?"
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,10 @@ def obstacle_polygons(site: SiteMap):
         line = np.r_[False, mask[row], False].astype(np.int8)
         edges = np.flatnonzero(np.diff(line))
         y1 = (site.rows - row) * res
-        boxes.extend(box(a * res, y1 - res, b * res, y1) for a, b in zip(edges[::2], edges[1::2], strict=True))
+        boxes.extend(
+            box(a * res, y1 - res, b * res, y1)
+            for a, b in zip(edges[::2], edges[1::2], strict=True)
+        )
     return shapely.union_all(boxes)
 
 
@@ -188,14 +193,20 @@ class BCDPlanner:
         self.skipped_lanes = 0
         self.repairs = self.failed_repairs = 0
         self._points = [np.array([[start.x, start.y]])]
+        self._headings = [np.array([start.heading])]
         self._pose = (start.x, start.y, start.heading)
         self._lane = None  # the lane being flown: (Lane, direction ±1, along-coordinate joined)
         remaining = list(range(len(self.cells)))
         while remaining:
             index, reverse, direction = self._nearest_entry(remaining)
             remaining.remove(index)
-            for lane in self.cells[index][::-1] if reverse else self.cells[index]:
+            lanes = self.cells[index][::-1] if reverse else self.cells[index]
+            for i, lane in enumerate(lanes):
                 flown = self._join_lane(lane, direction) or self._join_lane(lane, -direction)
+                if flown is None and not remaining and i == len(lanes) - 1:  # the last may end
+                    flown = self._join_lane(lane, direction, False) or self._join_lane(
+                        lane, -direction, False
+                    )
                 if flown is None:
                     self.skipped_lanes += 1
                 else:
@@ -203,6 +214,7 @@ class BCDPlanner:
         self._fill_holes()
         self._finish_lane()
         points = np.vstack(self._points)
+        self.headings = np.concatenate(self._headings)
         self.length_m = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
         return points
 
@@ -239,23 +251,27 @@ class BCDPlanner:
         return (*self._xy(lane.across, lane.hi if direction > 0 else lane.lo), 0.0)
 
     # --- transits ----------------------------------------------------------------------------
-    def _search(self, goal: tuple[float, float], accept) -> tuple[np.ndarray, float] | None:
-        """Plan a transit from the current lane (leaving it early costs) or pose; on success
-        append the flown lane part and the transit to the plan."""
+    def _seeds(self, lane_state=None) -> list[tuple[float, float, float, float]]:
+        """Where a transit may start: the pose, or any point of the lane being flown (leaving
+        it early costs two per metre left unflown)."""
+        state = self._lane if lane_state is None else lane_state
+        if state is None:
+            return [(*self._pose, 0.0)]
+        lane, direction, joined = state
         step = self.vehicle.step_length_m
-        first = len(self._points) == 1 and self._lane is None
-        if self._lane is None:
-            seeds = [(*self._pose, 0.0)]
-        else:
-            lane, direction, joined = self._lane
-            end = lane.hi if direction > 0 else lane.lo
-            seeds, k = [], 0
-            while k == 0 or direction * (end - direction * k * step - joined) >= 0:
-                along = end - direction * k * step
-                seeds.append((*self._xy(lane.across, along), self._lane_heading(direction), 2.0 * k * step))
-                k += 1
-        found = None
-        for clearance in (self.config.clearance_m, 0.5 * self.config.clearance_m)[: 2 if first else 1]:
+        end = lane.hi if direction > 0 else lane.lo
+        seeds, k = [], 0
+        while k == 0 or direction * (end - direction * k * step - joined) >= 0:
+            along = end - direction * k * step
+            seeds.append(
+                (*self._xy(lane.across, along), self._lane_heading(direction), 2.0 * k * step)
+            )
+            k += 1
+        return seeds
+
+    def _find(self, seeds, goal, accept, first: bool, max_expansions: int):
+        levels = (self.config.clearance_m, 0.5 * self.config.clearance_m) if first else None
+        for clearance in levels or (self.config.clearance_m,):
             found = lattice_transit(
                 self.clearance,
                 seeds,
@@ -265,24 +281,38 @@ class BCDPlanner:
                 heading_base=self.heading_base,
                 clearance_m=clearance,
                 escape=first,
-                max_expansions=self.config.max_expansions,
+                max_expansions=max_expansions,
             )
             if found is not None:
-                break
+                return found
+        return None
+
+    def _search(self, goal: tuple[float, float], accept) -> tuple[np.ndarray, float] | None:
+        """Plan a transit from the current lane or pose; on success append the flown part of
+        the lane and the transit to the plan."""
+        first = len(self._points) == 1 and self._lane is None
+        seeds = self._seeds()
+        found = self._find(seeds, goal, accept, first, self.config.max_expansions)
         if found is None:
             return None
         path, seed, heading = found
         if self._lane is not None:
             lane, direction, joined = self._lane
             end = lane.hi if direction > 0 else lane.lo
-            self._points.append(self._lane_points(lane, direction, joined, end - direction * seed * step))
+            leave = end - direction * seed * self.vehicle.step_length_m
+            self._append_lane(lane, direction, joined, leave)
             self._lane = None
+        seed_heading = seeds[seed][2]
+        turns = np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0]))
         self._points.append(path)
+        self._headings.append(np.r_[seed_heading, turns])
         self._pose = (float(path[-1, 0]), float(path[-1, 1]), heading)
         return path, heading
 
-    def _join_lane(self, lane: Lane, direction: int) -> int | None:
-        """Transit onto ``lane`` flown in ``direction``; each metre of it missed costs two."""
+    def _join_lane(self, lane: Lane, direction: int, need_exit: bool = True) -> int | None:
+        """Transit onto ``lane`` flown in ``direction`` (each metre of it missed costs two),
+        unless (with ``need_exit``) the lane is a dead end: one the vehicle cannot turn round
+        from."""
         entry = lane.lo if direction > 0 else lane.hi
         half = 0.5 * (lane.hi - lane.lo)
         heading = self._lane_heading(direction)
@@ -298,19 +328,36 @@ class BCDPlanner:
             )
             return 2.0 * max(ahead, 0.0) if ok else None
 
+        def turned_round(x: float, y: float, h: float) -> float | None:
+            return 0.0 if abs((h - heading) % (2 * math.pi) - math.pi) <= math.pi / 3 else None
+
+        undo = (len(self._points), self._lane, self._pose)
         if self._search(self._xy(lane.across, entry), accept) is None:
             return None
         x, y = self._pose[:2]
         along = (x if self.along_x else y) + direction * self.vehicle.step_length_m
-        self._lane = (lane, direction, float(np.clip(along, lane.lo, lane.hi)))
+        state = (lane, direction, float(np.clip(along, lane.lo, lane.hi)))
+        end = self._xy(lane.across, lane.hi if direction > 0 else lane.lo)
+        if need_exit and not self._find(
+            self._seeds(state), end, turned_round, False, ESCAPE_EXPANSIONS
+        ):
+            del self._points[undo[0] :], self._headings[undo[0] :]
+            self._lane, self._pose = undo[1], undo[2]
+            return None
+        self._lane = state
         return direction
+
+    def _append_lane(self, lane: Lane, direction: int, start: float, stop: float) -> None:
+        points = self._lane_points(lane, direction, start, stop)
+        self._points.append(points)
+        self._headings.append(np.full(len(points), self._lane_heading(direction)))
 
     def _finish_lane(self) -> None:
         if self._lane is None:
             return
         lane, direction, joined = self._lane
         end = lane.hi if direction > 0 else lane.lo
-        self._points.append(self._lane_points(lane, direction, joined, end))
+        self._append_lane(lane, direction, joined, end)
         self._pose = (*self._xy(lane.across, end), self._lane_heading(direction))
         self._lane = None
 
@@ -321,11 +368,12 @@ class BCDPlanner:
         cell (patches no transit reaches are given up)."""
         cfg, prior = self.config, self.prior
         seen = MetricsAccumulator(prior, self.camera, cfg.usable_range_m)
-        self._look(seen, np.vstack(self._points))
+        self._look(seen, self._points, self._headings)
         if self._lane is not None:  # the lane being flown is seen up to its end
             lane, direction, joined = self._lane
             end = lane.hi if direction > 0 else lane.lo
-            self._look(seen, self._lane_points(lane, direction, joined, end))
+            points = self._lane_points(lane, direction, joined, end)
+            self._look(seen, [points], [np.full(len(points), self._lane_heading(direction))])
         free = prior.classes != OBSTACLE
         given_up = np.zeros_like(free)
         xs, ys = prior.cell_centres()
@@ -348,7 +396,9 @@ class BCDPlanner:
                 rows, cols = np.nonzero(labels == label)
                 cx, cy = xs[cols].mean(), ys[rows].mean()
                 i = int(np.argmin((xs[cols] - cx) ** 2 + (ys[rows] - cy) ** 2))
-                targets.append((math.dist(here, (xs[cols[i]], ys[rows[i]])), rows[i], cols[i], label))
+                targets.append(
+                    (math.dist(here, (xs[cols[i]], ys[rows[i]])), rows[i], cols[i], label)
+                )
             _, row, col, label = min(targets)
             before = len(self._points)
             if self._search((xs[col], ys[row]), self._sees(xs[col], ys[row])) is None:
@@ -356,7 +406,9 @@ class BCDPlanner:
                 self.failed_repairs += 1
                 continue
             self.repairs += 1
-            self._look(seen, np.vstack(self._points[before - 1 :]))  # the rest of the lane too
+            self._look(seen, self._points[before:], self._headings[before:])
+            if not seen.seen[row, col]:  # seen only at a heading off the lattice's: move on
+                given_up |= labels == label
 
     def _sees(self, tx: float, ty: float):
         """Goal test: the camera at survey altitude sees the point (tx, ty) on the seabed."""
@@ -365,18 +417,20 @@ class BCDPlanner:
 
         def accept(x: float, y: float, h: float) -> float | None:
             z = float(prior.surface_height(x, y)) + self.altitude
-            ok = in_view(np.float64(tx - x), np.float64(ty - y), np.float64(tz - z), h, 0.0, cam, rng)
+            ok = in_view(
+                np.float64(tx - x), np.float64(ty - y), np.float64(tz - z), h, 0.0, cam, rng
+            )
             return 0.0 if ok else None
 
         return accept
 
-    def _look(self, seen: MetricsAccumulator, points: np.ndarray) -> None:
+    def _look(self, seen: MetricsAccumulator, points: list, headings: list) -> None:
         """Mark what the camera would see flying ``points`` level at survey altitude."""
-        if len(points) < 2:
+        if not points:
             return
-        heading = np.arctan2(np.diff(points[:, 1]), np.diff(points[:, 0]))
-        ground = self.prior.surface_height(points[1:, 0], points[1:, 1])
-        for (x, y), h, g in zip(points[1:], heading, ground, strict=True):
+        xy, heading = np.vstack(points), np.concatenate(headings)
+        ground = self.prior.surface_height(xy[:, 0], xy[:, 1])
+        for (x, y), h, g in zip(xy, heading, ground, strict=True):
             seen.look(Pose(float(x), float(y), float(g) + self.altitude, float(h), 0.0))
 
 

@@ -74,7 +74,9 @@ class BBConfig:
         if self.edge_margin_m is not None and self.edge_margin_m < 0:
             raise UivnavError(f"edge_margin_m must be non-negative, got {self.edge_margin_m}")
         if self.obstacle_margin_m < 0:
-            raise UivnavError(f"obstacle_margin_m must be non-negative, got {self.obstacle_margin_m}")
+            raise UivnavError(
+                f"obstacle_margin_m must be non-negative, got {self.obstacle_margin_m}"
+            )
         if self.tries < 1:
             raise UivnavError(f"tries must be at least 1, got {self.tries}")
 

@@ -206,7 +206,8 @@ class WaypointFollower:
         side = np.array([-math.sin(heading), math.cos(heading)]) * r
         inside = 0.8 * r
         return bool(
-            np.linalg.norm(target - (p + side)) < inside or np.linalg.norm(target - (p - side)) < inside
+            np.linalg.norm(target - (p + side)) < inside
+            or np.linalg.norm(target - (p - side)) < inside
         )
 
     def _pitch_class(self, pose: Pose) -> int:

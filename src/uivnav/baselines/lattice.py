@@ -34,7 +34,9 @@ class Clearance:
         site = self.site
         if not site.inside(x, y):
             return 0.0
-        return float(self.grid[site.rows - 1 - int(y / site.resolution_m), int(x / site.resolution_m)])
+        return float(
+            self.grid[site.rows - 1 - int(y / site.resolution_m), int(x / site.resolution_m)]
+        )
 
 
 def lattice_transit(

@@ -20,12 +20,13 @@ command: turn by the class's angle each step for ``turn_steps`` steps, then stra
 2. *Larger areas further away* — the area weighting already makes a large far patch outweigh a
    small near one; the discount ``exp(−s / range_scale_m)`` of the along-path distance ``s`` is
    deliberately mild, so OOI within a few metres only wins when the far areas are not larger.
-3. *Avoid obstacles* — an obstacle pixel higher than ``altitude − clearance_m`` above the seabed
-   blocks a path from the first along-path distance at which the path comes within
-   ``corridor_m`` of it. Paths blocked closer than ``danger_m`` are out; among the rest the best
-   OOI score wins, a smaller turn winning any near-tie (within ``straight_margin``), so straight
-   wins ties. When every path is blocked the one blocked furthest away wins (within 0.5 m: the
-   harder turn, to the side with fewer obstacle pixels) and the vehicle climbs.
+3. *Avoid obstacles* — safety is judged on the path that keeps the class's turn (the manoeuvre
+   the vehicle can hold): an obstacle pixel higher than ``altitude − clearance_m`` above the
+   seabed blocks it from the first along-path distance at which it comes within ``corridor_m``.
+   Paths blocked closer than ``danger_m`` are out; among the rest the best OOI score wins, a
+   smaller turn winning any near-tie (within ``straight_margin``), so straight wins ties. When
+   every path is blocked the one blocked furthest away wins (within 0.5 m: the harder turn, to
+   the side with fewer obstacle pixels) and the vehicle climbs.
 
 With no OOI in view (score below ``min_ooi_m2``) the expert flies straight (``search =
 "straight"``, the default) or sweeps in one direction (``"left"``/``"right"``: the hardest
@@ -126,9 +127,12 @@ class Expert:
         self.camera = camera or CameraConfig()
         self.config = config or ExpertConfig()
         self.actions = actions or ActionTable()
+        cfg = self.config
         self._rays: dict[tuple[int, int], tuple[CameraConfig, np.ndarray]] = {}
-        self._paths = [self._path(c) for c in range(N_CLASSES)]
-        self._samples = [_resample(p, SAMPLE_M) for p in self._paths]
+        self._paths = [self._path(c, cfg.turn_steps) for c in range(N_CLASSES)]
+        # Safety is judged on the path that keeps turning: the manoeuvre the vehicle can hold.
+        n_safe = int(math.ceil(cfg.danger_m / cfg.step_m)) + 1
+        self._samples = [_resample(self._path(c, n_safe), SAMPLE_M) for c in range(N_CLASSES)]
 
     def label(self, depth: np.ndarray, seg: np.ndarray, pitch_rad: float | None = None) -> Action:
         """The yaw and pitch classes for this frame (``pitch_rad``: vehicle pitch, if known)."""
@@ -146,12 +150,13 @@ class Expert:
             self._rays[shape] = (cam, cam.pixel_rays()[::s, ::s].reshape(-1, 3).astype(np.float64))
         return self._rays[shape]
 
-    def _path(self, yaw_class: int) -> np.ndarray:
-        """Polyline (N+1, 2) in (forward, left) metres of a candidate, from the vehicle."""
+    def _path(self, yaw_class: int, turn_steps: int) -> np.ndarray:
+        """Polyline (N+1, 2) in (forward, left) metres from the vehicle: ``turn_steps`` steps of
+        the class's turn, then straight on, ``look_ahead_m`` long."""
         cfg = self.config
         turn = self.actions.yaw_change_rad(yaw_class)  # CCW: left positive
         n = max(1, int(math.ceil(cfg.look_ahead_m / cfg.step_m)))
-        k = np.minimum(np.arange(1, n + 1), cfg.turn_steps) * turn
+        k = np.minimum(np.arange(1, n + 1), turn_steps) * turn
         steps = cfg.step_m * np.stack([np.cos(k), np.sin(k)], axis=1)
         return np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
 
@@ -336,6 +341,11 @@ class ExpertController:
 
     def done(self) -> bool:
         return False
+
+
+def expert_controller(ctx) -> ExpertController:
+    """The benchmark's ``expert`` method (:class:`uivnav.evaluate.benchmark.MethodContext`)."""
+    return ExpertController(camera=ctx.camera)
 
 
 # --- labelling a dataset -----------------------------------------------------------------------

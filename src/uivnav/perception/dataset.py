@@ -61,6 +61,7 @@ class DatasetConfig:
     altitude_m: tuple[float, float] = (2.0, 8.0)
     max_pitch_deg: float = 15.0
     step_m: tuple[float, float] = (0.5, 1.5)
+    clearance_m: float = 1.0  # horizontal distance kept from obstacles
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -75,6 +76,8 @@ class DatasetConfig:
             raise UivnavError(f"altitude_m must be (low, high) with 0.3 ≤ low ≤ high, got {lo, hi}")
         if not 0 <= self.max_pitch_deg <= 60:
             raise UivnavError(f"max_pitch_deg must be in [0, 60], got {self.max_pitch_deg}")
+        if self.clearance_m < 0:
+            raise UivnavError(f"clearance_m must be ≥ 0, got {self.clearance_m}")
         if not 0 < self.step_m[0] <= self.step_m[1]:
             raise UivnavError(f"step_m must be (low, high) with 0 < low ≤ high, got {self.step_m}")
 
@@ -295,14 +298,21 @@ def _csv_value(v) -> str:
 
 def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int) -> list:
     """``n`` poses of a plausible survey: a random walk with smooth heading changes, varied
-    altitude within ``cfg.altitude_m``, pitch within ±``cfg.max_pitch_deg``, never inside an
-    obstacle or outside the site; turns back near edges and obstacles."""
+    altitude within ``cfg.altitude_m``, pitch within ±``cfg.max_pitch_deg``, at least
+    ``cfg.clearance_m`` from obstacles (where the site allows) and inside the site; turns back
+    near edges and obstacles."""
+    from scipy import ndimage
+
     from uivnav.sim.vehicle import Pose
     from uivnav.sim.world import OBSTACLE
 
     lo, hi = cfg.altitude_m
     max_pitch = math.radians(cfg.max_pitch_deg)
-    free = np.argwhere(site.classes != OBSTACLE)
+    # distance between cell centres, less one cell: a lower bound of the distance to obstacle edges
+    res = site.resolution_m
+    clear = (ndimage.distance_transform_edt(site.classes != OBSTACLE) - 1.0) * res
+    need = cfg.clearance_m if (clear >= cfg.clearance_m).any() else 0.0
+    free = np.argwhere(clear >= need)
     row, col = free[int(rng.integers(len(free)))]
     xs, ys = site.cell_centres()
     x, y = float(xs[col]), float(ys[row])
@@ -316,7 +326,7 @@ def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int
             step = float(rng.uniform(*cfg.step_m))
             nx, ny = x + step * math.cos(heading), y + step * math.sin(heading)
             inside = margin <= nx < site.width_m - margin and margin <= ny < site.height_m - margin
-            if inside and site.class_at(nx, ny) != OBSTACLE:
+            if inside and clear[site.cell(nx, ny)] >= need:
                 x, y = nx, ny
                 break
             heading = (heading + math.pi + rng.normal(0, 0.6)) % (2 * math.pi)

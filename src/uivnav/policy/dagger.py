@@ -11,7 +11,9 @@ IR; ``nets`` runs the perception nets as UIVNav does.
 
 Outputs in ``out``: ``bc/`` (π_0 when trained here), ``round_NN/`` (each fine-tuning run),
 ``dagger.csv`` and ``dagger.json`` (one row per round: closed-loop OOI fraction, collisions,
-path length, frames added, validation accuracy).
+path length, how the flights ended, frames added, validation accuracy). A flight ends at its
+first collision or on leaving the site (:func:`uivnav.sim.rollout.fly`), so ``eval_collisions``
+counts flights that ended in a collision.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -275,6 +278,9 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             "eval_collisions": int(sum(r.metrics["collisions"] for r in runs)),
             "eval_path_m": float(np.mean([r.metrics["path_length_m"] for r in runs])),
             "eval_ooi_distance_m": float(np.mean([r.metrics["ooi_distance_m"] for r in runs])),
+            "eval_endings": " ".join(
+                f"{k}:{v}" for k, v in sorted(Counter(r.termination for r in runs).items())
+            ),
             "frames_added": 0,
         }
         if rnd < cfg.rounds:
@@ -306,7 +312,7 @@ def format_row(row: dict) -> str:
         f"round {row['round']:>2}  ooi_fraction {row['eval_ooi_fraction']:.3f}  collisions "
         f"{row['eval_collisions']:>3}  path {row['eval_path_m']:7.1f} m  val yaw "
         f"{f(row['val_yaw_exact'], '.3f')} pitch {f(row['val_pitch_exact'], '.3f')}  "
-        f"+{row['frames_added']} frames"
+        f"+{row['frames_added']} frames  ({row['eval_endings']})"
     )
 
 

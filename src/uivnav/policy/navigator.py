@@ -5,7 +5,8 @@ MAVLink loop and the ROS 2 node. It never raises out of ``act``/``act_ir``: a fr
 use (wrong dtype or shape, a perception failure, depth that is NaN/negative/all zero, seg ids
 outside 0..2, an aspect ratio other than the policy's) yields :data:`HOLD` (hold course) and a
 logged warning (repeats of one reason are logged every 100th time); ``last_warning`` and
-``bad_frames`` say what happened.
+``bad_frames`` say what happened, and ``last_ir``/``last_probs`` are None until the next good
+frame.
 
 The IR is always built with the *policy's* colormap and depth scale (recorded in its
 checkpoint), at the policy's input size: depth/seg of another size (same aspect ratio) are
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,7 +76,7 @@ class Navigator:
         ooi: str = "oyster",
         mode: str = "argmax",
         smoothing: float = 0.0,
-        threads: int = 2,
+        threads: int = 1,
         models_dir: str | Path = MODELS_DIR,
     ) -> Navigator:
         """The shipped models, listed in ``<models_dir>/manifest.json``::
@@ -83,7 +85,9 @@ class Navigator:
              "perception": {"oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx"},
                             "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx"}}}
 
-        Paths are relative to ``models_dir``.
+        Paths are relative to ``models_dir``. ``threads``: ONNX Runtime threads per model; the
+        pipeline runs its three models one after another, and one thread each is as fast on 2
+        cores and leaves the other core to the camera and vehicle loop.
         """
         policy, perception = shipped_models(ooi, threads, models_dir)
         return cls(perception, policy, mode, smoothing)
@@ -188,18 +192,15 @@ class Navigator:
     def _hold(self, reason: str) -> Action:
         self.bad_frames += 1
         self.last_warning = reason
+        self.last_ir = self.last_probs = None
         if reason != self._last_logged or self.bad_frames % 100 == 1:
             log.warning("navigator holds course (bad frame %d): %s", self.bad_frames, reason)
             self._last_logged = reason
         return HOLD
 
 
-def shipped_models(
-    ooi: str = "oyster", threads: int = 2, models_dir: str | Path = MODELS_DIR
-) -> tuple[PolicySession, object]:
-    """The policy session and the perception of ``ooi`` listed in ``manifest.json``."""
-    from uivnav.perception.infer import Perception
-
+def read_manifest(models_dir: str | Path = MODELS_DIR) -> tuple[Path, dict]:
+    """The models folder and its parsed ``manifest.json`` (see :meth:`Navigator.default`)."""
     root = Path(models_dir)
     path = root / MANIFEST
     if not path.is_file():
@@ -209,17 +210,30 @@ def shipped_models(
         )
     try:
         manifest = json.loads(path.read_text())
-        entry = manifest["perception"][ooi]
-        policy, depth, seg = manifest["policy"], entry["depth"], entry["seg"]
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise UivnavError(f"{str(path)!r} is not valid JSON ({exc})") from exc
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("policy"), str):
+        raise UivnavError(f"{str(path)!r} names no policy model (key 'policy')")
+    return root, manifest
+
+
+def shipped_models(
+    ooi: str = "oyster", threads: int = 1, models_dir: str | Path = MODELS_DIR
+) -> tuple[PolicySession, object]:
+    """The policy session and the perception of ``ooi`` listed in ``manifest.json``."""
+    from uivnav.perception.infer import Perception
+
+    root, manifest = read_manifest(models_dir)
+    try:
+        entry = manifest["perception"][ooi]
+        depth, seg = entry["depth"], entry["seg"]
     except (KeyError, TypeError) as exc:
-        known = sorted(manifest.get("perception", {})) if isinstance(manifest, dict) else []
+        known = sorted(manifest.get("perception") or {})
         raise UivnavError(
-            f"{str(path)!r} has no entry {exc} for ooi {ooi!r} (it lists {known})"
+            f"{str(root / MANIFEST)!r} has no entry {exc} for ooi {ooi!r} (it lists {known})"
         ) from exc
     perception = Perception.load(root / depth, root / seg, threads=threads)
-    return PolicySession(root / policy, threads=threads), perception
+    return PolicySession(root / manifest["policy"], threads=threads), perception
 
 
 def _describe(x) -> str:
@@ -270,6 +284,31 @@ class NavigatorController:
         return False
 
 
+# --- benchmark methods (uivnav.evaluate.benchmark registers these by name) ----------------------
+
+
+def check_shipped_models(models_dir: str | None = None) -> str | None:
+    """None when the shipped policy can be flown, else why not."""
+    try:
+        root, manifest = read_manifest(models_dir or MODELS_DIR)
+    except UivnavError as exc:
+        return str(exc)
+    policy = root / manifest["policy"]
+    return None if policy.is_file() else f"policy model {str(policy)!r} is missing"
+
+
+def uivnav_controller(ctx) -> NavigatorController:
+    """``uivnav``: the shipped nets and policy for the site's OOI, on rendered RGB."""
+    nav = Navigator.default(ctx.site.ooi, models_dir=ctx.models_dir or MODELS_DIR)
+    return NavigatorController(nav, "uivnav")
+
+
+def gt_ir_controller(ctx) -> NavigatorController:
+    """``uivnav-gt-ir``: the shipped policy on ground-truth IR (an ablation)."""
+    root, manifest = read_manifest(ctx.models_dir or MODELS_DIR)
+    return NavigatorController.ground_truth_ir(root / manifest["policy"])
+
+
 # --- speed benchmark ---------------------------------------------------------------------------
 
 
@@ -288,7 +327,7 @@ class PipelineBench:
     backbones: tuple[str, ...] = ("default", "resnet50")
     frames: int = 200
     warmup: int = 20
-    threads: int = 2
+    threads: int = 1
     width: int = 160
     height: int = 120
     perception_preset: str = "quick"
@@ -333,9 +372,9 @@ def _stats(timed: tuple[np.ndarray, np.ndarray], prefix: str) -> dict:
     }
 
 
-def bench_pipeline(cfg: PipelineBench) -> dict:
-    """Median / p90 latency and rate of the whole pipeline for each backbone (see the class)."""
-    import os
+def bench_pipeline(cfg: PipelineBench, json_path: Path | None = None) -> dict:
+    """Median / p90 latency and rate of the whole pipeline for each backbone (see the class);
+    also written to ``json_path`` (atomically) when given."""
     import platform
     import tempfile
 
@@ -395,4 +434,10 @@ def bench_pipeline(cfg: PipelineBench) -> dict:
                     for k, v in entry.items()
                     if k.startswith("pipeline") or k == "meets_target"
                 }
+    if json_path is not None:
+        json_path = Path(json_path)
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = json_path.with_name(json_path.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        os.replace(tmp, json_path)
     return result

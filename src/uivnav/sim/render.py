@@ -41,12 +41,13 @@ from uivnav.sim.vehicle import Pose
 from uivnav.sim.world import OBSTACLE, OOI, OOI_RELIEF_M, SAND, SiteMap
 
 FINE_M = 0.05  # target size of a render-grid cell (m)
-LEVEL_CELLS = (4, 16, 64)  # block sizes (fine cells) of the max-height pyramid
+LEVEL_CELLS = (2, 8, 32, 128)  # block sizes (fine cells) of the max-height pyramid
 ENVELOPE_MARGIN_M = 0.01  # slack on the max grids
 OUTSIDE_STEP = 4.0  # off-site sand is smooth: march it in coarser steps
 SAND_TILE = 256  # periodic sand texture tile (fine cells)
 SUN = np.array([0.35, 0.25, 0.90]) / np.linalg.norm([0.35, 0.25, 0.90])  # towards the sun
 AMBIENT = 0.35
+WALL_SEAM_M = 1.2  # spacing of the horizontal seams drawn on obstacle walls
 FADE_FRACTION = 0.25  # share of the range that fades into the veiling light
 SHADE_SCALE = 1.25  # shading is stored as uint8 · SHADE_SCALE / 255
 LUT_STEP_M = 0.005  # resolution of the attenuation look-up tables
@@ -337,7 +338,7 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
     return relief[min(max(cj, 0), rows - 1), min(max(ci, 0), cols - 1)] + h, np.uint8(SAND)
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True)
 def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,)."""
     u = x * inv_f + 0.5
@@ -365,7 +366,7 @@ def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     out[3] *= SHADE_SCALE
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True)
 def _enter_rect(px, py, dx, dy, width_m, height_m):
     """Ray parameter at which a ray from (px, py) outside the rectangle enters it (1e30: never)."""
     t0, t1 = 0.0, 1e30
@@ -384,7 +385,7 @@ def _enter_rect(px, py, dx, dy, width_m, height_m):
     return t0 if t0 <= t1 else 1e30
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True)
 def _encode(val, gain, noise_sigma, seed, idx):
     """Linear value → gamma-2 uint8 with gain and (if sigma > 0) hash-seeded Gaussian noise."""
     v = math.sqrt(max(val * gain, 0.0))
@@ -566,7 +567,9 @@ def _render_row(
             lam = max(0.0, nx * sun[0] + ny * sun[1])
             h_top, _ = _surface(px, py, height, classes, relief, tile_h, inv_f, inv_res, obst_h)
             above_base = pz - (h_top - obst_h)
-            fouling = 0.55 + 0.45 * min(1.0, max(0.0, above_base / 1.5))
+            fouling = 0.55 + 0.45 * min(1.0, max(0.0, above_base / 1.5))  # darker near the bed
+            if (above_base % WALL_SEAM_M) < 0.06:  # plate seams: the walls look man-made
+                fouling *= 0.7
             shade = (AMBIENT + (1 - AMBIENT) * lam) / flat * fouling
         ir = min(int(s_hit * dnorm * inv_lut + 0.5), n_lut_r)
         iz = min(max(int((pz - lut_z0) * inv_lut + 0.5), 0), n_lut_z)
@@ -614,7 +617,7 @@ class Renderer:
         white_balance: float = 0.5,
         noise_sigma: float = 0.012,
         gain_jitter: float = 0.03,
-        fine_step: float = 0.75,
+        fine_step: float = 1.0,
     ) -> None:
         if not 0.0 <= white_balance <= 1.0:
             raise UivnavError(f"white_balance must be in [0, 1], got {white_balance}")
@@ -832,26 +835,36 @@ class RenderBench:
 
 
 def bench_render(cfg: RenderBench, json_path: Path | None = None) -> dict:
-    """Time RGB + depth + seg rendering (with sensor noise) per frame; fps = 1 / median."""
+    """Time RGB + depth + seg rendering (with sensor noise) per frame; fps = 1 / median.
+
+    The flight crosses ``grid_world`` west to east between its obstacles, weaving and turning
+    its head so the view takes in oyster strips, sand and obstacles. ``cpu_s_per_frame`` is the
+    process CPU time per frame (all threads): close to ``threads / render_fps`` on an idle
+    machine, lower when other processes share the cores.
+    """
     import numba
 
     from uivnav.sim.scenarios import scenario
-    from uivnav.sim.vehicle import start_pose
 
     site = scenario(cfg.scenario)
     renderer = Renderer(site, CameraConfig(width=cfg.width, height=cfg.height), seed=0)
     rng = np.random.default_rng(0)
-    p0 = start_pose(site)
     n = cfg.warmup + cfg.frames
     times = []
+    cpu0 = 0.0
     for i in range(n):
         t = i / n
-        heading = p0.heading + 0.6 * math.sin(2 * math.pi * t)
-        pose = Pose(p0.x + 40.0 * t, p0.y + 4.0 * math.sin(4 * math.pi * t), p0.z, heading, 0.0)
+        x = 4.0 + (site.width_m - 8.0) * t
+        y = site.height_m / 2.0 + 3.0 * math.sin(4 * math.pi * t)
+        z = float(site.surface_height(x, y)) + 5.0
+        pose = Pose(x, y, z, 0.5 * math.sin(6 * math.pi * t), 0.0)
+        if i == cfg.warmup:
+            cpu0 = time.process_time()
         t0 = time.perf_counter()
         renderer.render(pose, rng)
         if i >= cfg.warmup:
             times.append(time.perf_counter() - t0)
+    cpu = time.process_time() - cpu0
     result = {
         "render_fps": round(1.0 / float(np.median(times)), 1),
         "mean_fps": round(len(times) / float(np.sum(times)), 1),
@@ -860,6 +873,7 @@ def bench_render(cfg: RenderBench, json_path: Path | None = None) -> dict:
         "frames": cfg.frames,
         "scenario": cfg.scenario,
         "threads": numba.get_num_threads(),
+        "cpu_s_per_frame": round(cpu / cfg.frames, 5),
     }
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -88,7 +88,12 @@ def fly(
         renderer = Renderer(site, camera, seed=seed, **kwargs)
     metrics = MetricsAccumulator(site, camera, usable_range_m)
     metrics.look(pose)
-    poses, paths, actions, frames = [pose.as_array()], [np.array([[pose.x, pose.y, pose.z]])], [], []
+    poses, paths, actions, frames = (
+        [pose.as_array()],
+        [np.array([[pose.x, pose.y, pose.z]])],
+        [],
+        [],
+    )
     distance = 0.0
     termination = "max_steps"
     for i in range(max_steps):

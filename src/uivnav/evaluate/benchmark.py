@@ -1,0 +1,518 @@
+"""The closed-loop benchmark: every method on every site for every seed, scored alike.
+
+Each (site, method, seed) run flies through :func:`uivnav.sim.rollout.fly` (same vehicle,
+limits, stopping rules and metrics for all) in a worker process. ``run_benchmark`` writes into
+``out``:
+
+* ``metrics.csv`` — one row a run (site, method, seed, the metrics, how the run ended);
+* ``summary.json`` — per site and method the means (and standard deviations), and per method
+  the mean over the oyster sites of its ``ooi_fraction`` (also ``ooi_distance_m`` and
+  ``path_length_m``) relative to BCD's on the same site;
+* ``report.md`` — the tables, the command that made them and the paper's numbers beside ours;
+* ``trajectories_SITE.png`` (the paper's Fig. 4), ``trajectories.png`` (all sites) and
+  ``bars.png`` (the paper's Fig. 5); ``runs/SITE__METHOD__sSEED.npz`` (poses, path, actions).
+
+Everything is written to a temporary folder beside ``out`` and moved into place at the end, so
+a folder that exists is complete.
+
+Distance budget: methods that stop by themselves (BCD) fly their whole plan; the others fly
+until ``budget_m`` metres of ground track, a collision, or leaving the site. The default budget
+is :data:`BUDGET_DIAGONALS` times the site's diagonal (144 m on the 60 m × 40 m reefs, 43 m in
+the pool). Deterministic methods (BCD) are flown once per site (seed 0).
+
+Methods come from :data:`METHODS`: a name maps to a :class:`MethodSpec` whose ``factory`` (a
+callable or a lazily imported ``"module:function"``) builds a controller from a
+:class:`MethodContext`. Stages that provide a controller (the expert, the Navigator) add an entry
+here, pointing at their own code, so this module imports them only when that method is flown.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from uivnav.errors import UivnavError
+from uivnav.sim.camera import CameraConfig
+from uivnav.sim.vehicle import VehicleConfig
+from uivnav.sim.world import OOI, SiteMap, load_site
+
+BUDGET_DIAGONALS = 2.0
+METRIC_COLUMNS = (
+    "path_length_m",
+    "ooi_distance_m",
+    "ooi_fraction",
+    "ooi_coverage",
+    "site_coverage",
+    "collisions",
+    "out_of_site",
+    "steps",
+)
+CSV_COLUMNS = (
+    "site",
+    "method",
+    "seed",
+    *METRIC_COLUMNS,
+    "termination",
+    "budget_m",
+    "ooi_area_share",
+    "wall_s",
+)
+# What the paper reports for UIVNav against BCD over its four oyster scenarios.
+PAPER = {
+    "ooi_fraction_vs_bcd": 1.36,  # "36% more oysters when traveling the same distances"
+    "ooi_distance_vs_bcd": 0.71,  # "29% less oyster data"
+    "path_length_vs_bcd": 0.30,  # "70% less distance"
+}
+
+
+# --- the method registry ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MethodContext:
+    """What a controller factory gets: the site (its operator's prior comes later, from the
+    rollout), the camera and vehicle every method shares, the run's seed and the models folder."""
+
+    site: SiteMap
+    camera: CameraConfig
+    vehicle: VehicleConfig
+    seed: int
+    models_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A benchmark method. ``factory(ctx) -> Controller`` is a callable or ``"module:name"``;
+    ``check()`` (optional, same forms) returns None when the method can run, else why not."""
+
+    name: str
+    description: str
+    factory: Callable | str
+    uses_budget: bool = True
+    deterministic: bool = False
+    check: Callable | str | None = None
+
+    def resolve(self, what: Callable | str) -> Callable:
+        if callable(what):
+            return what
+        module, _, attr = what.partition(":")
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise UivnavError(f"method {self.name!r} is not available ({what}: {exc})") from None
+
+    def unavailable(self, ctx_models_dir: str | None) -> str | None:
+        """None when the method can be flown, else the reason."""
+        try:
+            self.resolve(self.factory)
+            if self.check is not None:
+                return self.resolve(self.check)(ctx_models_dir)
+        except UivnavError as exc:
+            return str(exc)
+        return None
+
+    def build(self, ctx: MethodContext):
+        return self.resolve(self.factory)(ctx)
+
+
+def _bcd(ctx: MethodContext):
+    from uivnav.baselines.bcd import BCDController
+
+    return BCDController(camera=ctx.camera)
+
+
+def _bb(ctx: MethodContext):
+    from uivnav.baselines.brownian import BrownianBridgeController
+
+    return BrownianBridgeController()
+
+
+METHODS: dict[str, MethodSpec] = {}
+
+
+def register_method(spec: MethodSpec) -> None:
+    """Add (or replace) a method; workers see it when it is registered at import time."""
+    METHODS[spec.name] = spec
+
+
+register_method(
+    MethodSpec(
+        "bcd",
+        "boustrophedon coverage lawnmower given the boundary and obstacles",
+        _bcd,
+        uses_budget=False,
+        deterministic=True,
+    )
+)
+register_method(MethodSpec("bb", "Brownian-bridge random walk between random waypoints", _bb))
+register_method(
+    MethodSpec(
+        "uivnav",
+        "UIVNav: trained depth + seg nets → IR → trained policy",
+        "uivnav.policy.navigator:uivnav_controller",
+        check="uivnav.policy.navigator:check_shipped_models",
+    )
+)
+register_method(
+    MethodSpec(
+        "uivnav-gt-ir",
+        "ablation: ground-truth IR → trained policy",
+        "uivnav.policy.navigator:gt_ir_controller",
+        check="uivnav.policy.navigator:check_shipped_models",
+    )
+)
+
+register_method(
+    MethodSpec(
+        "expert",
+        "programmed expert on ground-truth depth + seg (a reference labeller, not UIVNav)",
+        "uivnav.label.expert:expert_controller",
+        deterministic=True,  # ground-truth depth and seg do not depend on the render seed
+    )
+)
+
+
+def available_methods(models_dir: str | None = None) -> list[str]:
+    """Names of the registered methods that can be flown now."""
+    return [name for name, spec in METHODS.items() if spec.unavailable(models_dir) is None]
+
+
+# --- configuration ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """``uivnav benchmark``. No scenarios and no worlds: all six scenarios; no methods: every
+    available one; ``budget_m`` None: :data:`BUDGET_DIAGONALS` × each site's diagonal."""
+
+    scenarios: tuple[str, ...] | list[str] | None = None
+    worlds: tuple[str, ...] | list[str] | None = None
+    methods: tuple[str, ...] | list[str] | None = None
+    seeds: int = 5
+    budget_m: float | None = None
+    out: str = "runs/benchmark"
+    workers: int = 2
+    models_dir: str | None = None
+    camera_size: tuple[int, int] = (160, 120)
+    usable_range_m: float = 10.0
+    water: str | None = None
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    progress: bool = True
+    command: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("scenarios", "worlds", "methods"):
+            value = getattr(self, name)
+            object.__setattr__(self, name, tuple(value) if value else ())
+        if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
+            raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")
+        if self.budget_m is not None and not (math.isfinite(self.budget_m) and self.budget_m > 0):
+            raise UivnavError(
+                f"budget_m must be a positive number of metres, got {self.budget_m!r}"
+            )
+        if not isinstance(self.workers, int) or not 1 <= self.workers <= 64:
+            raise UivnavError(f"workers must be an integer in 1..64, got {self.workers!r}")
+        if not self.usable_range_m > 0:
+            raise UivnavError(f"usable_range_m must be positive, got {self.usable_range_m!r}")
+        CameraConfig(width=self.camera_size[0], height=self.camera_size[1])
+
+    @property
+    def camera(self) -> CameraConfig:
+        return CameraConfig(width=self.camera_size[0], height=self.camera_size[1])
+
+    def command_line(self) -> str:
+        """An equivalent ``uivnav benchmark`` command."""
+        parts = ["uivnav", "benchmark"]
+        if self.scenarios:
+            parts += ["--scenario", *self.scenarios]
+        if self.worlds:
+            parts += ["--world", *self.worlds]
+        if self.methods:
+            parts += ["--methods", ",".join(self.methods)]
+        parts += ["--seeds", str(self.seeds)]
+        if self.budget_m is not None:
+            parts += ["--budget-m", f"{self.budget_m:g}"]
+        parts += ["--out", self.out, "--workers", str(self.workers)]
+        return " ".join(parts)
+
+
+def default_budget_m(site: SiteMap) -> float:
+    """The default distance budget: :data:`BUDGET_DIAGONALS` × the site's diagonal."""
+    return BUDGET_DIAGONALS * math.hypot(site.width_m, site.height_m)
+
+
+def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
+    """The sites, each with whether it counts as an oyster site for the headline."""
+    from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, scenario
+
+    sites = []
+    names = cfg.scenarios if (cfg.scenarios or cfg.worlds) else tuple(SCENARIOS)
+    for name in names:
+        sites.append((scenario(name), name in OYSTER_SCENARIOS))
+    for path in cfg.worlds:
+        site = load_site(path)
+        sites.append((site, site.ooi == "oyster"))
+    seen: set[str] = set()
+    for site, _ in sites:
+        if site.name in seen:
+            raise UivnavError(f"two sites are named {site.name!r}; give each world a unique name")
+        seen.add(site.name)
+    return sites
+
+
+def _resolve_methods(cfg: BenchmarkConfig) -> list[MethodSpec]:
+    available = available_methods(cfg.models_dir)
+    names = cfg.methods or tuple(available)
+    specs = []
+    for name in names:
+        if name not in METHODS:
+            raise UivnavError(
+                f"unknown method {name!r}; available: {', '.join(available) or 'none'}"
+            )
+        reason = METHODS[name].unavailable(cfg.models_dir)
+        if reason is not None:
+            raise UivnavError(f"{reason}; available: {', '.join(available) or 'none'}")
+        specs.append(METHODS[name])
+    if len(set(names)) != len(names):
+        raise UivnavError(f"methods listed twice: {', '.join(names)}")
+    return specs
+
+
+def _prepare_out(out: Path) -> Path:
+    """Check ``out`` can be (re)placed and make the temporary folder beside it."""
+    if out.exists():
+        if not out.is_dir():
+            raise UivnavError(f"output folder {str(out)!r} exists and is not a folder")
+        if any(out.iterdir()) and not (out / "summary.json").is_file():
+            raise UivnavError(
+                f"output folder {str(out)!r} is not empty and holds no benchmark results; "
+                "choose another --out"
+            )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+        tmp.chmod(0o755)
+        return tmp
+    except OSError as exc:
+        raise UivnavError(f"cannot write the output folder {str(out)!r} ({exc.strerror})") from None
+
+
+# --- running ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Task:
+    site: SiteMap
+    method: str
+    seed: int
+    budget_m: float | None
+    camera: CameraConfig
+    vehicle: VehicleConfig
+    usable_range_m: float
+    water: str | None
+    models_dir: str | None
+
+
+def _fly_one(task: _Task) -> dict:
+    """Fly one run (in a worker): its csv row and its trajectory."""
+    from uivnav.sim.rollout import fly
+
+    spec = METHODS[task.method]
+    ctx = MethodContext(task.site, task.camera, task.vehicle, task.seed, task.models_dir)
+    t0 = time.perf_counter()
+    run = fly(
+        task.site,
+        spec.build(ctx),
+        camera=task.camera,
+        vehicle=task.vehicle,
+        water=task.water,
+        budget_m=task.budget_m,
+        seed=task.seed,
+        usable_range_m=task.usable_range_m,
+    )
+    row = {"site": task.site.name, "method": task.method, "seed": task.seed, **run.metrics}
+    row.update(
+        termination=run.termination,
+        budget_m=task.budget_m if task.budget_m is not None else float("nan"),
+        ooi_area_share=task.site.area_share(OOI),
+        wall_s=time.perf_counter() - t0,
+    )
+    return {
+        "row": row,
+        "poses": run.poses.astype(np.float32),
+        "path": run.path.astype(np.float32),
+        "actions": run.actions.astype(np.int8),
+    }
+
+
+def _tasks(cfg: BenchmarkConfig, sites, specs) -> list[_Task]:
+    tasks = []
+    for site, _ in sites:
+        budget = cfg.budget_m if cfg.budget_m is not None else default_budget_m(site)
+        for spec in specs:
+            for seed in range(1 if spec.deterministic else cfg.seeds):
+                tasks.append(
+                    _Task(
+                        site,
+                        spec.name,
+                        seed,
+                        budget if spec.uses_budget else None,
+                        cfg.camera,
+                        cfg.vehicle,
+                        cfg.usable_range_m,
+                        cfg.water,
+                        cfg.models_dir,
+                    )
+                )
+    return tasks
+
+
+def _run_all(tasks: list[_Task], workers: int, progress: bool) -> list[dict]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc="benchmark", unit="run", disable=not progress)
+    results = []
+    try:
+        if workers == 1 or len(tasks) == 1:
+            for task in tasks:
+                results.append(_fly_one(task))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+                futures = [pool.submit(_fly_one, task) for task in tasks]
+                for future in as_completed(futures):
+                    results.append(future.result())
+                    bar.update()
+    finally:
+        bar.close()
+    return results
+
+
+def summarise(rows: list[dict], sites, specs, cfg: BenchmarkConfig) -> dict:
+    """summary.json: per site and method mean/std, and the headline ratios against BCD."""
+    summary = {"command": cfg.command or cfg.command_line(), "sites": {}, "headline": {}}
+    summary["paper_uivnav"] = dict(PAPER)
+    for site, oyster in sites:
+        entry = {
+            "ooi": site.ooi,
+            "oyster_site": oyster,
+            "ooi_area_share": site.area_share(OOI),
+            "size_m": [site.width_m, site.height_m],
+            "budget_m": cfg.budget_m if cfg.budget_m is not None else default_budget_m(site),
+            "methods": {},
+        }
+        for spec in specs:
+            mine = [r for r in rows if r["site"] == site.name and r["method"] == spec.name]
+            stats = {"runs": len(mine), "flies_budget": spec.uses_budget}
+            for col in METRIC_COLUMNS:
+                values = np.array([r[col] for r in mine], float)
+                stats[col] = float(values.mean())
+                stats[f"{col}_std"] = float(values.std())
+            stats["terminations"] = {
+                t: sum(r["termination"] == t for r in mine)
+                for t in sorted({r["termination"] for r in mine})
+            }
+            entry["methods"][spec.name] = stats
+        summary["sites"][site.name] = entry
+    oyster_sites = [s.name for s, oyster in sites if oyster]
+    if "bcd" in {s.name for s in specs} and oyster_sites:
+        for spec in specs:
+            ratios = {}
+            for key, col in (
+                ("ooi_fraction_vs_bcd", "ooi_fraction"),
+                ("ooi_distance_vs_bcd", "ooi_distance_m"),
+                ("path_length_vs_bcd", "path_length_m"),
+            ):
+                per_site = []
+                for name in oyster_sites:
+                    methods = summary["sites"][name]["methods"]
+                    base = methods["bcd"][col]
+                    if base > 0:
+                        per_site.append(methods[spec.name][col] / base)
+                ratios[key] = float(np.mean(per_site)) if per_site else None
+            ratios["sites"] = oyster_sites
+            summary["headline"][spec.name] = ratios
+    return summary
+
+
+def run_benchmark(cfg: BenchmarkConfig) -> dict:
+    """Fly the benchmark and write its files into ``cfg.out``; returns the summary."""
+    sites = _resolve_sites(cfg)
+    specs = _resolve_methods(cfg)
+    out = Path(cfg.out)
+    tmp = _prepare_out(out)
+    try:
+        results = _run_all(_tasks(cfg, sites, specs), cfg.workers, cfg.progress)
+        order = {s.name: i for i, (s, _) in enumerate(sites)}
+        rank = {s.name: i for i, s in enumerate(specs)}
+        results.sort(
+            key=lambda r: (order[r["row"]["site"]], rank[r["row"]["method"]], r["row"]["seed"])
+        )
+        rows = [r["row"] for r in results]
+        summary = summarise(rows, sites, specs, cfg)
+        _write(tmp, results, rows, summary, sites, specs, cfg)
+        _swap_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary
+
+
+def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig) -> None:
+    import pandas as pd
+
+    from uivnav.evaluate.plots import plot_bars, plot_trajectories, plot_trajectory_grid
+    from uivnav.evaluate.report import write_report
+
+    runs_dir = tmp / "runs"
+    runs_dir.mkdir()
+    for r in results:
+        row = r["row"]
+        np.savez_compressed(
+            runs_dir / f"{row['site']}__{row['method']}__s{row['seed']}.npz",
+            poses=r["poses"],
+            path=r["path"],
+            actions=r["actions"],
+        )
+    pd.DataFrame(rows, columns=list(CSV_COLUMNS)).to_csv(tmp / "metrics.csv", index=False)
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    first = {}
+    for r in results:  # the lowest seed of each (site, method) is drawn
+        first.setdefault((r["row"]["site"], r["row"]["method"]), r)
+    figures = []
+    for site, _ in sites:
+        flown = {
+            spec.name: first[(site.name, spec.name)]
+            for spec in specs
+            if (site.name, spec.name) in first
+        }
+        name = f"trajectories_{site.name}.png"
+        plot_trajectories(site, flown, summary["sites"][site.name], tmp / name)
+        figures.append(name)
+    plot_trajectory_grid(
+        [s for s, _ in sites], first, [s.name for s in specs], tmp / "trajectories.png"
+    )
+    plot_bars(summary, [s.name for s in specs], tmp / "bars.png")
+    write_report(tmp / "report.md", summary, [s.name for s in specs], figures, cfg)
+
+
+def _swap_into_place(tmp: Path, out: Path) -> None:
+    """Replace ``out`` with the finished ``tmp`` (an old result folder is removed)."""
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+        os.replace(out, old / out.name)
+    os.replace(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

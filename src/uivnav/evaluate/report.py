@@ -1,0 +1,90 @@
+"""report.md of a benchmark: the command, the headline against BCD beside the paper's, and
+per-site tables and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}×"
+
+
+def write_report(path: Path, summary: dict, order: list[str], figures: list[str], cfg) -> None:
+    """Write the markdown report (``cfg`` is the :class:`BenchmarkConfig`)."""
+    from uivnav.evaluate.benchmark import BUDGET_DIAGONALS, PAPER
+
+    budget = (
+        f"{cfg.budget_m:g} m on every site"
+        if cfg.budget_m is not None
+        else f"{BUDGET_DIAGONALS:g} × each site's diagonal"
+    )
+    lines = [
+        "# UIVNav benchmark",
+        "",
+        f"Command: `{summary['command']}`",
+        "",
+        f"Methods: {', '.join(order)}. Seeds: {cfg.seeds} (deterministic methods such as BCD fly "
+        f"once). Distance budget: {budget}; BCD flies its whole plan. Camera "
+        f"{cfg.camera_size[0]}×{cfg.camera_size[1]}, usable imaging range "
+        f"{cfg.usable_range_m:g} m.",
+        "",
+        "Metrics: *distance* is the ground track flown; *over OOI* the part of it above OOI "
+        'cells; *OOI fraction* their ratio (the paper\'s "percentage of oysters"); *OOI / site '
+        "seen* the share of OOI / free cells that entered the camera's view within the usable "
+        "range (occlusion ignored).",
+        "",
+    ]
+    headline = summary.get("headline") or {}
+    if headline:
+        sites = next(iter(headline.values()))["sites"]
+        lines += [
+            f"## Against BCD on the oyster sites ({', '.join(sites)})",
+            "",
+            "Per site the method's mean divided by BCD's, then averaged over the sites.",
+            "",
+            "| method | OOI fraction ÷ BCD | OOI distance ÷ BCD | distance ÷ BCD |",
+            "|---|---|---|---|",
+        ]
+        for name, h in headline.items():
+            lines.append(
+                f"| {name} | {_pct(h['ooi_fraction_vs_bcd'])} | "
+                f"{_pct(h['ooi_distance_vs_bcd'])} | {_pct(h['path_length_vs_bcd'])} |"
+            )
+        lines += [
+            f"| *uivnav, paper (OysterSim)* | *{PAPER['ooi_fraction_vs_bcd']:.2f}×* | "
+            f"*{PAPER['ooi_distance_vs_bcd']:.2f}× (−29%)* | "
+            f"*{PAPER['path_length_vs_bcd']:.2f}× (−70%)* |",
+            "",
+        ]
+    lines += ["## Per site", ""]
+    figure_of = {f.removeprefix("trajectories_").removesuffix(".png"): f for f in figures}
+    for name, site in summary["sites"].items():
+        lines += [
+            f"### {name}",
+            "",
+            f"{site['ooi']} site, {site['size_m'][0]:g} m × {site['size_m'][1]:g} m, OOI "
+            f"{site['ooi_area_share']:.1%} of the free area, budget {site['budget_m']:.0f} m.",
+            "",
+            "| method | runs | distance (m) | over OOI (m) | OOI fraction | OOI seen | site seen "
+            "| collisions | left site | ended by |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for method in order:
+            m = site["methods"].get(method)
+            if m is None:
+                continue
+            ended = ", ".join(f"{k} {v}" for k, v in m["terminations"].items())
+            lines.append(
+                f"| {method} | {m['runs']}"
+                f" | {m['path_length_m']:.1f} ± {m['path_length_m_std']:.1f}"
+                f" | {m['ooi_distance_m']:.1f} ± {m['ooi_distance_m_std']:.1f}"
+                f" | {m['ooi_fraction']:.3f} ± {m['ooi_fraction_std']:.3f}"
+                f" | {m['ooi_coverage']:.3f} | {m['site_coverage']:.3f}"
+                f" | {m['collisions']:.2f} | {m['out_of_site']:.2f} | {ended} |"
+            )
+        lines.append("")
+        if name in figure_of:
+            lines += [f"![{name} trajectories]({figure_of[name]})", ""]
+    lines += ["## Distances and OOI fraction", "", "![bars](bars.png)", ""]
+    path.write_text("\n".join(lines))
