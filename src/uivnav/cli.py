@@ -800,6 +800,7 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--out", default="runs/reproduce")
     p.add_argument("--device", default="cpu", help="cpu | cuda")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch threads for training")
     p.add_argument("--ship", action="store_true", help="copy the models into the package")
     p.set_defaults(func=_cmd_reproduce)
 
@@ -809,6 +810,7 @@ def _cmd_reproduce(args) -> int:
 
     result = reproduce(ReproduceConfig(
         out=args.out, profile=args.profile, device=args.device, seed=args.seed, ship=args.ship,
+        threads=args.threads,
     ))  # fmt: skip
     print(f"wrote {result['report']}")
     return 0

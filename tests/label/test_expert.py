@@ -177,3 +177,19 @@ def test_autolabel_labels_every_frame_once_and_resumes(tmp_path, make_dataset, c
     )
     assert len(read_labels(ds / LABELS_FILE).rows) == len(rows)
     assert main(["autolabel", str(tmp_path / "nope")]) == 2
+
+
+def test_expert_flies_towards_ooi_in_the_simulator_via_the_benchmark_registry():
+    from uivnav.evaluate.benchmark import METHODS, MethodContext
+    from uivnav.sim.rollout import fly
+
+    classes = np.zeros((60, 80), np.uint8)  # 40 m × 30 m at 0.5 m
+    classes[:25, 40:] = 1  # OOI in the north-east, ahead and to the left of the start
+    site = SiteMap("tiny", classes, 0.5, start=StartPose(10.0, 15.0, 0.0, 5.0))
+    cam = CameraConfig(width=32, height=24)
+    ctrl = METHODS["expert"].build(MethodContext(site, cam, VehicleConfig(), 0))
+    assert isinstance(ctrl, ExpertController)
+    run = fly(site, ctrl, camera=cam, budget_m=20.0, seed=0)
+    assert run.metrics["collisions"] == 0 and run.termination == "budget"
+    assert run.actions[0, 0] > CENTER_CLASS  # the first turn is to the left
+    assert run.metrics["ooi_distance_m"] > 5.0

@@ -64,7 +64,14 @@ def _wait(driver, expr, timeout=10.0):
 
 def _wait_loaded(driver):
     _wait(driver, "window.uivnav && window.uivnav.ready && window.uivnav.pending === 0")
-    _wait(driver, "document.getElementById('ir').width > 0 && window.uivnav.cache.size > 0")
+    _wait_shown(driver)
+
+
+def _wait_shown(driver, idx=None):
+    """Until frame ``idx`` (default: the current one) is drawn and every request answered."""
+    i = "window.uivnav.idx" if idx is None else str(idx)
+    _wait(driver, f"window.uivnav.idx === {i} && window.uivnav.drawn === {i}")
+    _wait(driver, "window.uivnav.pending === 0")
 
 
 def _press(driver, *keys, shift=False):
@@ -92,15 +99,15 @@ def test_label_three_frames_by_keyboard_undo_and_reload(browser, dataset):
         _press(browser, "2")  # yaw 10° L = class 5
         _press(browser, "2", shift=True)  # pitch 10° up = class 1
         _press(browser, "ENTER")
-        _wait(browser, "window.uivnav.idx === 1")
+        _wait_shown(browser, 1)
         _press(browser, "ARROW_RIGHT", "ARROW_RIGHT")  # yaw 3 → 1 (10° R)
         _press(browser, "ENTER")
-        _wait(browser, "window.uivnav.idx === 2")
+        _wait_shown(browser, 2)
         _press(browser, "7", "ARROW_DOWN")  # yaw 15° R = class 0, pitch 5° down = class 4
         _press(browser, "ENTER")
-        _wait(browser, "window.uivnav.idx === 3 && window.uivnav.pending === 0")
+        _wait_shown(browser, 3)
         _press(browser, "BACKSPACE")  # undo the third label: back to frame 2
-        _wait(browser, "window.uivnav.idx === 2 && window.uivnav.pending === 0")
+        _wait_shown(browser, 2)
         assert _js(browser, "[window.uivnav.yaw, window.uivnav.pitch]") == [0, 4]
         assert "alice 2 / 5" in browser.find_element("id", "progress-text").text
         timings = _js(browser, "window.uivnav.timings")
@@ -134,6 +141,6 @@ def test_corrupt_frame_is_skipped_and_reported(browser, tmp_path, make_dataset):
         browser.get(srv.url)
         _wait_loaded(browser)
         _press(browser, "ENTER")  # frame 0 saved; frame 1 is corrupt, so frame 2 shows
-        _wait(browser, "window.uivnav.idx === 2 && window.uivnav.pending === 0")
+        _wait_shown(browser, 2)
         assert "s0_f001" in browser.find_element("id", "problems").text
     assert [r.frame_id for r in read_labels(ds / LABELS_FILE).rows] == ["s0_f000"]

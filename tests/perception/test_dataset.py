@@ -55,6 +55,19 @@ def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset, dataset_config
             )
 
 
+def test_resume_refuses_another_run(tmp_path, tiny_dataset, dataset_config):
+    import shutil
+
+    root = tmp_path / "other"
+    shutil.copytree(tiny_dataset, root)
+    with pytest.raises(UivnavError, match="another run"):
+        make_dataset(dataset_config(root, seed=2))
+    with pytest.raises(UivnavError, match="another run"):
+        make_dataset(dataset_config(root, ooi="rock"))
+    make_dataset(dataset_config(root))  # same options: nothing left to do
+    assert len(pd.read_csv(root / "frames.csv")) == 9
+
+
 def test_bad_images_named(tmp_path, tiny_dataset):
     import shutil
 

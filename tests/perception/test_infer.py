@@ -5,6 +5,7 @@ import torch
 from onnx import TensorProto, helper
 
 from uivnav.errors import UivnavError
+from uivnav.perception.dataset import FrameDataset
 from uivnav.perception.infer import DepthSpec, Perception, SegSpec
 from uivnav.perception.ir import segdepth
 from uivnav.perception.nets import Checkpoint, build, preset, save_checkpoint
@@ -165,3 +166,23 @@ def test_export_onnx_is_atomic_and_deterministic(tmp_path):
     b = export_onnx(net, Checkpoint(cfg), tmp_path / "b.onnx")
     assert a.read_bytes() == b.read_bytes()
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_evaluate_ground_truth_is_perfect(tiny_dataset):
+    from uivnav.perception.infer import evaluate_perception
+
+    res = evaluate_perception(Perception.ground_truth(), tiny_dataset, progress=False)
+    assert res["frames"] == 9 and res["perception"]["source"] == "ground-truth"
+    assert res["depth"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
+    assert res["depth"]["delta1"] == 1.0
+    ds = FrameDataset(tiny_dataset)
+    assert any((ds.read(i)[2] == 1).any() for i in range(len(ds)))  # the dataset shows OOI
+    assert res["seg"]["iou_all"] == 1.0 and res["seg"]["f1_all"] == 1.0
+
+
+def test_user_onnx_runtime_failure_is_an_error(tmp_path):
+    depth = _user_model(tmp_path / "d.onnx", [2, 3, 12, 16], [2, 1, 12, 16])  # batch fixed at 2
+    seg = _user_model(tmp_path / "s.onnx", [1, 3, 12, 16], [1, 1, 12, 16])
+    p = Perception.load(depth, seg, threads=1)
+    with pytest.raises(UivnavError, match=r"failed on a \[1, 3, 12, 16\] input"):
+        p.predict(np.zeros((H, W, 3), np.uint8))

@@ -65,6 +65,8 @@ def test_resume_with_other_net_is_refused(tmp_path, synthetic):
     with pytest.raises(UivnavError, match="--restart"):
         fit(_cfg(tmp_path, "seg", epochs=2), other, data, val)
     fit(_cfg(tmp_path, "seg", epochs=1, restart=True), other, data, val)
+    with pytest.raises(UivnavError, match=r"another run \(seed 0 → 5\)"):
+        fit(_cfg(tmp_path, "seg", epochs=2, seed=5), other, data, val)
 
 
 def test_split_is_by_site():

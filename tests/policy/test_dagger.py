@@ -26,6 +26,7 @@ def test_one_tiny_round_end_to_end(tmp_path):
     assert 1 <= added <= cfg.steps and res.rows[1]["frames_added"] == 0
     for r in res.rows:
         assert 0.0 <= r["eval_ooi_fraction"] <= 1.0 + 1e-9 and r["eval_collisions"] >= 0
+        assert r["eval_held_frames"] == 0  # ground-truth IR is always usable
     labels = label_table(rule_dataset)
     new = labels.iloc[before:]
     assert len(new) == added and set(new["source"]) == {"expert"}

@@ -124,13 +124,10 @@ def test_red_falls_off_faster_than_green_and_blue_with_range():
     near = frame.depth < 4.0
     far = (frame.depth > 9.0) & (frame.depth < 14.0)
     assert near.sum() > 20 and far.sum() > 20
-    red_share = rgb[..., 0] / rgb.sum(axis=-1)
-    assert red_share[far].mean() < 0.8 * red_share[near].mean()
-    for k in (1, 2):  # green and blue lose less than red
-        share = rgb[..., k] / rgb.sum(axis=-1)
-        assert share[far].mean() / share[near].mean() > red_share[far].mean() / red_share[
-            near
-        ].mean()
+    share = rgb / rgb.sum(axis=-1, keepdims=True)
+    kept = share[far].mean(axis=0) / share[near].mean(axis=0)  # far/near share per channel
+    assert kept[0] < 0.8  # red fades with range...
+    assert kept[0] < kept[1] and kept[0] < kept[2]  # ...faster than green and blue
 
 
 def test_the_seabed_continues_off_the_site(flat_renderer):
@@ -187,3 +184,43 @@ def test_save_frame_writes_design_md_formats(tmp_path):
 def test_bad_renderer_settings_are_rejected():
     with pytest.raises(UivnavError, match="white_balance"):
         Renderer(_flat_site((20, 20)), TINY, white_balance=2.0)
+
+
+def test_render_cli_writes_frames_and_a_topdown_map(tmp_path, half_ooi_site):
+    from uivnav.cli import main
+    from uivnav.sim.world import save_site
+
+    world = save_site(half_ooi_site, tmp_path / "site")
+    out = tmp_path / "out"
+    args = ["render", "--world", str(world), "--out", str(out), "--frames", "2"]
+    assert main([*args, "--width", "32", "--height", "24", "--water", "coastal_3C"]) == 0
+    for sub in ("rgb", "depth", "seg", "panel"):
+        assert sorted(p.name for p in (out / sub).iterdir()) == ["000000.png", "000001.png"]
+    assert np.asarray(Image.open(out / "depth" / "000001.png")).dtype == np.uint16
+    assert Image.open(out / "topdown.png").size == (40 * 4, 20 * 4)  # 4 px per 0.5 m cell
+
+
+def test_render_cli_bad_input_is_a_one_line_error(tmp_path, capsys):
+    from uivnav.cli import main
+
+    assert main(["render", "--scenario", "nowhere", "--out", str(tmp_path)]) == 2
+    assert "unknown scenario 'nowhere'" in capsys.readouterr().err
+    args = ["render", "--scenario", "pool", "--out", str(tmp_path)]
+    assert main([*args, "--start", "1,2"]) == 2
+    assert "--start must be X,Y,HEADING,ALT" in capsys.readouterr().err
+    assert main([*args, "--frames", "0"]) == 2
+    assert "frames must be" in capsys.readouterr().err
+
+
+def test_bench_render_cli_writes_json(tmp_path, capsys):
+    import json
+
+    from uivnav.cli import main
+
+    path = tmp_path / "render.json"
+    args = ["bench", "render", "--frames", "10", "--warmup", "1", "--width", "32", "--height", "24"]
+    assert main([*args, "--json", str(path)]) == 0
+    res = json.loads(path.read_text())
+    assert {"render_fps", "width", "height", "frames"} <= set(res)
+    assert res["render_fps"] > 0 and (res["width"], res["height"], res["frames"]) == (32, 24, 10)
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == res

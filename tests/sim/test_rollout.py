@@ -97,12 +97,15 @@ def test_frames_are_rendered_for_controllers_that_need_them():
 
 
 def test_same_seed_same_trajectory(half_ooi_site):
-    from uivnav.baselines.brownian import BrownianBridgeController
+    from uivnav.baselines.random_actions import RandomActions
 
-    one = fly(half_ooi_site, BrownianBridgeController(), budget_m=20.0, seed=3)
-    two = fly(half_ooi_site, BrownianBridgeController(), budget_m=20.0, seed=3)
+    site = half_ooi_site.with_start(StartPose(10.0, 6.0, 0.0, 5.0))
+    one = fly(site, RandomActions(), max_steps=15, seed=3)
+    two = fly(site, RandomActions(), max_steps=15, seed=3)
+    other = fly(site, RandomActions(), max_steps=15, seed=4)
     np.testing.assert_array_equal(one.poses, two.poses)
     assert one.metrics == two.metrics
+    assert not np.array_equal(one.actions[:5], other.actions[:5])
 
 
 def test_bad_budget(half_ooi_site):

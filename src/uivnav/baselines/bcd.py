@@ -8,7 +8,11 @@ site rectangle and the obstacles, never the OOI. It
 2. lays lanes along the site's longer side, evenly spaced across it no wider apart than the
    camera's ground swath at survey altitude within the usable range times ``1 - overlap``
    (:func:`uivnav.sim.metrics.footprint_half_width`), and cuts each lane into the intervals
-   that lie in the free region;
+   that lie in the free region. Where the lane grid lies relative to the reef is arbitrary for
+   a planner that does not know the OOI, and with lanes ~10 m apart it decides what share of
+   the path lies over narrow reefs; so the grid's offset (``lane_phase``) is drawn from the
+   run's seed, and BCD's mean over seeds is not biased by one lucky or unlucky offset (a lane
+   is added at an edge the shifted grid would leave uncovered);
 3. decomposes the lanes into boustrophedon cells: an interval continues the cell of the
    interval on the previous lane when each is the other's only overlapping neighbour; a split or
    merge of the free slice (an obstacle's critical point) starts new cells;
@@ -18,7 +22,12 @@ site rectangle and the obstacles, never the OOI. It
    vehicle's own motion primitives (:mod:`uivnav.baselines.lattice`): a transit may leave a
    lane before its end (each metre left unflown costs twice a metre of transit), so lanes end
    as late as the turn radius (≈ 3.8 m) and the obstacles inflated by the clearance allow, and
-   it joins the next lane in its first half. Lanes no transit reaches are skipped.
+   it joins the next lane in its first half. A lane the vehicle could not turn round from (a
+   short stub ending at the edge) is not entered unless it is the last; lanes no transit
+   reaches are skipped;
+6. checks what the camera would see along the plan (the metrics' view model) and, while that is
+   under ``coverage_target`` of the free seabed, adds a transit to a pose that sees the nearest
+   unseen patch of at least ``min_hole_m2``.
 
 The path is flown by the :class:`~uivnav.baselines.follower.WaypointFollower` at the survey
 altitude; the plan is complete when the path ends (``done()``).
@@ -52,6 +61,7 @@ class BCDConfig:
     usable_range_m: float = 10.0  # imaging range the lane spacing is derived from
     overlap: float = 0.2  # share of the swath neighbouring lanes overlap by
     lane_spacing_m: float | None = None  # None: from the camera footprint
+    lane_phase: float | None = None  # lane grid offset, share of a spacing; None: from the seed
     clearance_m: float = 1.5  # every planned point keeps this far from obstacles and the edge
     lane_axis: str = "auto"  # "x" (lanes run east-west), "y", or "auto": the longer side
     min_lane_m: float = 2.0  # shorter free intervals are not flown as lanes
@@ -66,6 +76,8 @@ class BCDConfig:
             raise UivnavError(f"usable_range_m must be positive, got {self.usable_range_m}")
         if not 0 <= self.overlap < 1:
             raise UivnavError(f"overlap must be in [0, 1), got {self.overlap}")
+        if self.lane_phase is not None and not 0 <= self.lane_phase < 1:
+            raise UivnavError(f"lane_phase must be in [0, 1), got {self.lane_phase}")
         if self.lane_spacing_m is not None and self.lane_spacing_m <= 0:
             raise UivnavError(f"lane_spacing_m must be positive, got {self.lane_spacing_m}")
         if not 0 < self.clearance_m <= 10:
@@ -133,16 +145,32 @@ def lane_spacing(config: BCDConfig, camera: CameraConfig, altitude_m: float) -> 
     return 2.0 * half * (1.0 - config.overlap)
 
 
-def decompose(region, along_x: bool, spacing: float, min_lane_m: float) -> list[list[Lane]]:
-    """Lanes across ``region`` no more than ``spacing`` apart, grouped into boustrophedon cells."""
+def lane_positions(lo: float, hi: float, spacing: float, phase: float, reach: float) -> list:
+    """Across-coordinates of the lanes: ``n`` evenly spaced no more than ``spacing`` apart,
+    shifted by ``phase`` (0..1) of their spacing, plus a lane at an edge that would otherwise lie
+    further than ``reach`` from the nearest lane."""
+    n = max(1, math.ceil((hi - lo) / spacing))
+    gap = (hi - lo) / n
+    positions = [lo + (i + phase) * gap for i in range(n)]
+    if positions[0] - lo > reach:
+        positions.insert(0, lo)
+    if hi - positions[-1] > reach:
+        positions.append(hi)
+    return positions
+
+
+def decompose(
+    region, along_x: bool, spacing: float, min_lane_m: float, phase: float = 0.5, reach=None
+) -> list[list[Lane]]:
+    """Lanes across ``region`` (see :func:`lane_positions`; ``reach`` defaults to half the
+    spacing), cut to the region and grouped into boustrophedon cells."""
     if region.is_empty:
         return []
     x0, y0, x1, y1 = region.bounds
     (a0, a1), (c0, c1) = ((x0, x1), (y0, y1)) if along_x else ((y0, y1), (x0, x1))
-    n = max(1, math.ceil((c1 - c0) / spacing))
+    reach = 0.5 * spacing if reach is None else reach
     lanes: list[list[Lane]] = []
-    for i in range(n):
-        c = c0 + (i + 0.5) * (c1 - c0) / n
+    for c in lane_positions(c0, c1, spacing, phase, reach):
         line = LineString([(a0 - 1, c), (a1 + 1, c)] if along_x else [(c, a0 - 1), (c, a1 + 1)])
         parts = []
         cut = line.intersection(region)
@@ -176,8 +204,11 @@ class BCDPlanner:
         self.config = config or BCDConfig()
         self.camera = camera or CameraConfig()
 
-    def plan(self, prior: SiteMap, start: Pose, vehicle: VehicleConfig) -> np.ndarray:
-        """Waypoints (K×2, metres) from ``start`` over every reachable lane, then the holes."""
+    def plan(
+        self, prior: SiteMap, start: Pose, vehicle: VehicleConfig, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Waypoints (K×2, metres) from ``start`` over every reachable lane, then the holes;
+        ``rng`` draws the lane phase unless the config fixes it."""
         cfg = self.config
         self.prior, self.vehicle = prior, vehicle
         self.altitude = cfg.follower.survey_altitude_m or prior.start.altitude_m
@@ -186,7 +217,11 @@ class BCDPlanner:
             cfg.lane_axis == "auto" and prior.width_m >= prior.height_m
         )
         region = free_region(prior, cfg.clearance_m)
-        self.cells = decompose(region, self.along_x, self.spacing, cfg.min_lane_m)
+        self.phase = float(rng.uniform()) if cfg.lane_phase is None else cfg.lane_phase
+        reach = 0.9 * self.spacing / (2.0 * (1.0 - cfg.overlap))  # 0.9 × the half swath
+        self.cells = decompose(
+            region, self.along_x, self.spacing, cfg.min_lane_m, self.phase, reach
+        )
         self.clearance = Clearance(prior)
         self.delta = math.radians(vehicle.actions.yaw_delta_deg)
         self.heading_base = start.heading % self.delta
@@ -445,4 +480,4 @@ class BCDController(WaypointFollower):
         self.planner = BCDPlanner(self.bcd, camera)
 
     def plan(self, prior: SiteMap, start: Pose, rng: np.random.Generator) -> np.ndarray:
-        return self.planner.plan(prior, start, self.vehicle)
+        return self.planner.plan(prior, start, self.vehicle, rng)

@@ -4,9 +4,9 @@ A state is a position and a heading on the lattice of headings the vehicle can h
 angle plus multiples of δ); a move is one control period: change the heading by −3δ..3δ, then
 surge one step. Every planned path is therefore flyable with the action classes, at the
 vehicle's speed and turn radius. A state is free when its cell keeps ``clearance_m`` from every
-obstacle cell and from the site edge (the :class:`Clearance` grid); the midpoint of each move is
-checked too. The search is weighted A* (weight 2, no re-expansion) on the straight-line
-distance, so paths are good rather than shortest.
+obstacle cell and from the site edge (the :class:`Clearance` grid); between two states, one step
+apart, the path then keeps at least ``clearance_m`` − step/2. The search is weighted A* (weight
+2, no re-expansion) on the straight-line distance, so paths are good rather than shortest.
 """
 
 from __future__ import annotations
@@ -65,22 +65,29 @@ def lattice_transit(
     delta = math.radians(vehicle.actions.yaw_delta_deg)
     n_head = max(1, round(2 * math.pi / delta))
     step = vehicle.step_length_m
-    cos = [math.cos(heading_base + k * delta) for k in range(n_head)]
-    sin = [math.sin(heading_base + k * delta) for k in range(n_head)]
+    dxs = [step * math.cos(heading_base + k * delta) for k in range(n_head)]
+    dys = [step * math.sin(heading_base + k * delta) for k in range(n_head)]
+    turn_cost = [step + 0.02 * abs(j) for j in range(-3, 4)]
     gx, gy = goal
-
+    site = clearance.site
+    inv_res, inv_cell = 1.0 / site.resolution_m, 1.0 / cell_m
+    width, height, cols, top = site.width_m, site.height_m, site.cols, site.rows - 1
+    ok = (clearance.grid >= clearance_m).ravel().tolist()
     sx, sy = seeds[0][:2]
     near = max(clearance.at(sx, sy) - 0.05, 0.0)
-    grid, res = clearance.grid, clearance.site.resolution_m
-    top, width, height = grid.shape[0] - 1, clearance.site.width_m, clearance.site.height_m
+    flat = clearance.grid.ravel()
+    span = (int(width * inv_cell) + 2) * n_head
 
     def free(x: float, y: float) -> bool:
         if not (0.0 <= x < width and 0.0 <= y < height):
             return False
-        need = clearance_m
-        if escape:
-            need = min(need, near + math.hypot(x - sx, y - sy))
-        return grid[top - int(y / res), int(x / res)] >= need
+        i = (top - int(y * inv_res)) * cols + int(x * inv_res)
+        if ok[i]:
+            return True
+        return escape and flat[i] >= min(clearance_m, near + math.hypot(x - sx, y - sy))
+
+    def key_of(x: float, y: float, k: int) -> int:
+        return (int(y * inv_cell + 0.5) * span) + int(x * inv_cell + 0.5) * n_head + k
 
     heap: list = []
     best: dict = {}
@@ -88,7 +95,7 @@ def lattice_transit(
     counter = 0
     for i, (x, y, heading, cost) in enumerate(seeds):
         k = round((heading - heading_base) / delta) % n_head
-        key = (round(x / cell_m), round(y / cell_m), k)
+        key = key_of(x, y, k)
         if not free(x, y) or best.get(key, math.inf) <= cost:
             continue
         best[key] = cost
@@ -108,8 +115,9 @@ def lattice_transit(
     expansions = 0
     closed: set = set()
     goal_found = None  # (cost, key, heading index) of the cheapest goal state met so far
+    hypot, push, pop = math.hypot, heapq.heappush, heapq.heappop
     while heap:
-        _, g, _, is_goal, x, y, k, key = heapq.heappop(heap)
+        _, g, _, is_goal, x, y, k, key = pop(heap)
         if is_goal:
             return path_to(key, k)
         if key in closed or g > best[key]:
@@ -118,23 +126,24 @@ def lattice_transit(
         penalty = accept(x, y, heading_base + k * delta)
         if penalty is not None:
             counter += 1
-            heapq.heappush(heap, (g + penalty, g, counter, True, x, y, k, key))
+            push(heap, (g + penalty, g, counter, True, x, y, k, key))
             if goal_found is None or g + penalty < goal_found[0]:
                 goal_found = (g + penalty, key, k)
         expansions += 1
         if expansions > max_expansions:
             return None if goal_found is None else path_to(goal_found[1], goal_found[2])
-        for j in range(-3, 4):
-            k2 = (k + j) % n_head
-            x2, y2 = x + step * cos[k2], y + step * sin[k2]
-            if not (free(x2, y2) and free(0.5 * (x + x2), 0.5 * (y + y2))):
+        for j in range(7):
+            k2 = (k + j - 3) % n_head
+            x2, y2 = x + dxs[k2], y + dys[k2]
+            if not free(x2, y2):
                 continue
-            key2 = (round(x2 / cell_m), round(y2 / cell_m), k2)
-            g2 = g + step + 0.02 * abs(j)
-            if key2 not in closed and g2 < best.get(key2, math.inf):
+            key2 = key_of(x2, y2, k2)
+            g2 = g + turn_cost[j]
+            if g2 < best.get(key2, math.inf) and key2 not in closed:
                 best[key2] = g2
                 parent[key2] = (key, x2, y2, None)
                 counter += 1
-                h = 2.0 * math.hypot(x2 - gx, y2 - gy)
-                heapq.heappush(heap, (g2 + h, g2, counter, False, x2, y2, k2, key2))
+                push(
+                    heap, (g2 + 2.0 * hypot(x2 - gx, y2 - gy), g2, counter, False, x2, y2, k2, key2)
+                )
     return None if goal_found is None else path_to(goal_found[1], goal_found[2])

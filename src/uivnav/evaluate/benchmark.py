@@ -18,7 +18,7 @@ a folder that exists is complete.
 Distance budget: methods that stop by themselves (BCD) fly their whole plan; the others fly
 until ``budget_m`` metres of ground track, a collision, or leaving the site. The default budget
 is :data:`BUDGET_DIAGONALS` times the site's diagonal (144 m on the 60 m × 40 m reefs, 43 m in
-the pool). Deterministic methods (BCD) are flown once per site (seed 0).
+the pool). Every method flies every seed (BCD's seed sets where its lane grid lies).
 
 Methods come from :data:`METHODS`: a name maps to a :class:`MethodSpec` whose ``factory`` (a
 callable or a lazily imported ``"module:function"``) builds a controller from a
@@ -31,6 +31,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import multiprocessing
 import os
 import shutil
 import tempfile
@@ -100,8 +101,8 @@ class MethodSpec:
     description: str
     factory: Callable | str
     uses_budget: bool = True
-    deterministic: bool = False
     check: Callable | str | None = None
+    in_default: bool = True  # flown when no --methods are given
 
     def resolve(self, what: Callable | str) -> Callable:
         if callable(what):
@@ -112,12 +113,12 @@ class MethodSpec:
         except (ImportError, AttributeError) as exc:
             raise UivnavError(f"method {self.name!r} is not available ({what}: {exc})") from None
 
-    def unavailable(self, ctx_models_dir: str | None) -> str | None:
+    def unavailable(self, models_dir: str | None = None) -> str | None:
         """None when the method can be flown, else the reason."""
         try:
             self.resolve(self.factory)
             if self.check is not None:
-                return self.resolve(self.check)(ctx_models_dir)
+                return self.resolve(self.check)(models_dir)
         except UivnavError as exc:
             return str(exc)
         return None
@@ -138,6 +139,12 @@ def _bb(ctx: MethodContext):
     return BrownianBridgeController()
 
 
+def _random(ctx: MethodContext):
+    from uivnav.baselines.random_actions import RandomActions
+
+    return RandomActions()
+
+
 METHODS: dict[str, MethodSpec] = {}
 
 
@@ -152,10 +159,17 @@ register_method(
         "boustrophedon coverage lawnmower given the boundary and obstacles",
         _bcd,
         uses_budget=False,
-        deterministic=True,
     )
 )
 register_method(MethodSpec("bb", "Brownian-bridge random walk between random waypoints", _bb))
+register_method(
+    MethodSpec(
+        "random",
+        "uniformly random yaw classes at level pitch (a lower bound)",
+        _random,
+        in_default=False,
+    )
+)
 register_method(
     MethodSpec(
         "uivnav",
@@ -172,13 +186,11 @@ register_method(
         check="uivnav.policy.navigator:check_shipped_models",
     )
 )
-
 register_method(
     MethodSpec(
         "expert",
         "programmed expert on ground-truth depth + seg (a reference labeller, not UIVNav)",
         "uivnav.label.expert:expert_controller",
-        deterministic=True,  # ground-truth depth and seg do not depend on the render seed
     )
 )
 
@@ -273,7 +285,7 @@ def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
 
 def _resolve_methods(cfg: BenchmarkConfig) -> list[MethodSpec]:
     available = available_methods(cfg.models_dir)
-    names = cfg.methods or tuple(available)
+    names = cfg.methods or tuple(n for n in available if METHODS[n].in_default)
     specs = []
     for name in names:
         if name not in METHODS:
@@ -361,7 +373,7 @@ def _tasks(cfg: BenchmarkConfig, sites, specs) -> list[_Task]:
     for site, _ in sites:
         budget = cfg.budget_m if cfg.budget_m is not None else default_budget_m(site)
         for spec in specs:
-            for seed in range(1 if spec.deterministic else cfg.seeds):
+            for seed in range(cfg.seeds):
                 tasks.append(
                     _Task(
                         site,
@@ -378,6 +390,12 @@ def _tasks(cfg: BenchmarkConfig, sites, specs) -> list[_Task]:
     return tasks
 
 
+def _single_threaded() -> None:
+    """Worker initializer: one compute thread per worker process."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+
+
 def _run_all(tasks: list[_Task], workers: int, progress: bool) -> list[dict]:
     from tqdm import tqdm
 
@@ -389,7 +407,12 @@ def _run_all(tasks: list[_Task], workers: int, progress: bool) -> list[dict]:
                 results.append(_fly_one(task))
                 bar.update()
         else:
-            with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+            # spawn, not fork: the parent may already run OpenMP/numba threads (a fork of such a
+            # process can hang); each worker renders single-threaded so workers share the cores
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_single_threaded
+            ) as pool:
                 futures = [pool.submit(_fly_one, task) for task in tasks]
                 for future in as_completed(futures):
                     results.append(future.result())

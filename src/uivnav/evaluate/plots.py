@@ -62,14 +62,15 @@ def _draw_site(ax, site: SiteMap, flown: dict, order: list[str], labels: dict | 
 
 
 def plot_trajectories(site: SiteMap, flown: dict, site_summary: dict, path: Path) -> None:
-    """One site: each method's first-seed trajectory over the map, metrics in the legend."""
+    """One site: each method's first-seed trajectory over the map, that run's metrics in the
+    legend."""
     order = list(flown)
     labels = {}
     for name in order:
-        m = site_summary["methods"][name]
+        m = flown[name]["row"]
         labels[name] = (
-            f"{name}: {m['path_length_m']:.0f} m, {m['ooi_fraction']:.0%} over OOI, "
-            f"site seen {m['site_coverage']:.0%}"
+            f"{name} (seed {m['seed']}): {m['path_length_m']:.0f} m, {m['ooi_fraction']:.0%} over "
+            f"OOI, site seen {m['site_coverage']:.0%}, ended by {m['termination']}"
         )
     width = 9.0
     fig = Figure(figsize=(width, width * site.height_m / site.width_m + 1.4))

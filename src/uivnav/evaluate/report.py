@@ -24,8 +24,8 @@ def write_report(path: Path, summary: dict, order: list[str], figures: list[str]
         "",
         f"Command: `{summary['command']}`",
         "",
-        f"Methods: {', '.join(order)}. Seeds: {cfg.seeds} (deterministic methods such as BCD fly "
-        f"once). Distance budget: {budget}; BCD flies its whole plan. Camera "
+        f"Methods: {', '.join(order)}. Seeds: {cfg.seeds} per site and method (BCD's seed places "
+        f"its lane grid). Distance budget: {budget}; BCD flies its whole plan. Camera "
         f"{cfg.camera_size[0]}×{cfg.camera_size[1]}, usable imaging range "
         f"{cfg.usable_range_m:g} m.",
         "",

@@ -111,6 +111,8 @@ class ReproduceConfig:
     profile: str = "quick"
     device: str = "cpu"
     seed: int = 0
+    threads: int | None = None  # torch threads (None: torch's default)
+    bf16: bool = True  # bfloat16 autocast for CPU training (about 2× faster here)
     ship: bool = False
     models_dir: str = str(MODELS_DIR)
     progress: bool = True
@@ -174,6 +176,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             result = train_perception(PerceptionTrain(
                 task=task, data=str(root / data), out=str(folder), preset=p.perception_preset,
                 epochs=p.perception_epochs, ooi=ooi, seed=cfg.seed, device=cfg.device,
+                threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
                 progress=cfg.progress, command=cfg.command,
             ))  # fmt: skip
             print(result.report())
@@ -199,6 +202,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         result = train_policy(TrainConfig(
             dataset=str(root / "policy_data"), out=str(folder), profile=p.policy_profile,
             epochs=p.policy_epochs, device=cfg.device, seed=cfg.seed, command=cfg.command,
+            threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
             progress=cfg.progress, resume=(folder / "checkpoints").is_dir(),
         ))  # fmt: skip
         return {"policy": str(result.policy_path), "metrics": result.metrics}
@@ -214,7 +218,9 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites,
             epochs=p.dagger_epochs, controller="nets", depth_model=str(_onnx(root, "depth")),
             seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
-            train={"device": cfg.device}, command=cfg.command, progress=cfg.progress,
+            train={"device": cfg.device, "threads": cfg.threads,
+                   "bf16": cfg.bf16 and cfg.device == "cpu"},
+            command=cfg.command, progress=cfg.progress,
         ))  # fmt: skip
         return {"policy": str(result.policy_path), "rounds": result.rows}
 

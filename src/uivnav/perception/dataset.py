@@ -340,8 +340,11 @@ def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int
     return poses
 
 
-def _frames_done(root: Path) -> tuple[dict[int, int], int]:
-    """Frames already written per site index, and the next free frame id (for resuming)."""
+def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
+    """Frames already written per site index, and the next free frame id (for resuming).
+
+    Rows of earlier runs must come from the same seed, OOI kind and image size (rows that other
+    tools appended carry site_index −1 and are not checked)."""
     if not (root / FRAMES_CSV).exists():
         return {}, 0
     df = read_frames_csv(root)
@@ -351,7 +354,17 @@ def _frames_done(root: Path) -> tuple[dict[int, int], int]:
         raise UivnavError(
             f"{root / FRAMES_CSV} was not written by `uivnav dataset`; use a new --out"
         )
-    counts = {int(k): int(v) for k, v in df.groupby("site_index").size().items()}
+    ours = df[df["site_index"] >= 0]
+    for row in ours.itertuples():
+        expected = (f"gen_s{cfg.seed}_{int(row.site_index):04d}", cfg.ooi, cfg.width, cfg.height)
+        got = (row.world, row.ooi, int(row.width), int(row.height))
+        if got != expected:
+            raise UivnavError(
+                f"{root} holds frames of another run (frame {row.frame_id}: site {got[0]}, ooi "
+                f"{got[1]}, {got[2]}×{got[3]} px; this run: {expected[0]}, {cfg.ooi}, "
+                f"{cfg.width}×{cfg.height} px); use another --out or the same options"
+            )
+    counts = {int(k): int(v) for k, v in ours.groupby("site_index").size().items()}
     return counts, int(df["frame_id"].max()) + 1
 
 
@@ -392,7 +405,7 @@ def make_dataset(cfg: DatasetConfig) -> Path:
     for sub in ("rgb", "depth", "seg"):
         (root / sub).mkdir(parents=True, exist_ok=True)
     csv = root / FRAMES_CSV
-    done, next_id = _frames_done(root)
+    done, next_id = _frames_done(root, cfg)
     camera = CameraConfig(width=cfg.width, height=cfg.height)
     bar = tqdm(total=cfg.sites * cfg.frames, desc="rendering frames", disable=not cfg.progress)
     bar.update(sum(min(done.get(i, 0), cfg.frames) for i in range(cfg.sites)))

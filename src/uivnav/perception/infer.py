@@ -101,7 +101,11 @@ class OnnxModel:
             )
         x = rgb.transpose(2, 0, 1)[None].astype(np.float32)
         x *= np.float32(1.0 / 255.0)
-        out = np.asarray(self.session.run(None, {self.input_name: x})[0], dtype=np.float32)
+        try:
+            out = np.asarray(self.session.run(None, {self.input_name: x})[0], dtype=np.float32)
+        except Exception as exc:  # onnxruntime's own exception types
+            first = str(exc).splitlines()[0][:200]
+            raise UivnavError(f"{self.name} failed on a {list(x.shape)} input: {first}") from None
         if out.ndim == 3:
             out = out[:, None]
         if out.ndim != 4 or out.shape[0] != 1:

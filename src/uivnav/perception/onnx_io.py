@@ -112,6 +112,8 @@ def session(model: str | Path | bytes, threads: int = 2):
     opts.inter_op_num_threads = 1
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.log_severity_level = 3
+    # no busy-waiting between frames: spinning threads starve everything else on a small CPU
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if not isinstance(model, bytes):
         path = Path(model)
         if not path.is_file():

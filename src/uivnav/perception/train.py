@@ -316,7 +316,7 @@ def fit(
     start_epoch = 0
     last = _last_path(out, cfg.task)
     if last.exists() and not cfg.restart:
-        start_epoch, history = _resume(last, model, optim, sched, net)
+        start_epoch, history = _resume(last, model, optim, sched, net, cfg)
     record = {
         **(info or {}),
         "command": cfg.command,
@@ -388,14 +388,26 @@ def fit(
     return TrainResult(model_path, {k: v for k, v in metrics.items() if k != "lr"}, history)
 
 
-def _resume(last: Path, model: UNet, optim, sched, net: NetConfig) -> tuple[int, list[dict]]:
+RESUME_KEYS = ("data", "ooi", "max_frames", "val_fraction", "seed", "batch_size", "lr")
+
+
+def _resume(
+    last: Path, model: UNet, optim, sched, net: NetConfig, cfg: TrainConfig
+) -> tuple[int, list[dict]]:
     raw = read_checkpoint(last)
     try:
         saved = Checkpoint.from_metadata(raw, str(last)).config
         if saved != net:
             raise UivnavError(
                 f"{last} was trained with another net ({saved.kind}, {saved.arch()}, input "
-                f"{saved.input_size}); rerun with --restart to start over"
+                f"{saved.input_size}); use another --out, or --restart to start over"
+            )
+        before = raw["train"].get("config", {})
+        changed = [k for k in RESUME_KEYS if k in before and before[k] != getattr(cfg, k)]
+        if changed:
+            diff = ", ".join(f"{k} {before[k]!r} → {getattr(cfg, k)!r}" for k in changed)
+            raise UivnavError(
+                f"{last} belongs to another run ({diff}); use another --out, or --restart"
             )
         model.load_state_dict(raw["state_dict"])
         optim.load_state_dict(raw["optimizer"])

@@ -11,9 +11,9 @@ IR; ``nets`` runs the perception nets as UIVNav does.
 
 Outputs in ``out``: ``bc/`` (π_0 when trained here), ``round_NN/`` (each fine-tuning run),
 ``dagger.csv`` and ``dagger.json`` (one row per round: closed-loop OOI fraction, collisions,
-path length, how the flights ended, frames added, validation accuracy). A flight ends at its
-first collision or on leaving the site (:func:`uivnav.sim.rollout.fly`), so ``eval_collisions``
-counts flights that ended in a collision.
+path length, how the flights ended, frames on which the Navigator held course, frames added,
+validation accuracy). A flight ends at its first collision or on leaving the site
+(:func:`uivnav.sim.rollout.fly`), so ``eval_collisions`` counts flights that ended in one.
 """
 
 from __future__ import annotations
@@ -114,6 +114,7 @@ class _Flyer:
         from uivnav.perception.infer import Perception
 
         self.cfg = cfg
+        self.held_frames = 0  # frames the Navigator could not use (it held course)
         self.perception = None
         if cfg.controller == "nets":
             if cfg.depth_model:
@@ -150,10 +151,12 @@ class _Flyer:
         vehicle = VehicleConfig(actions=session.meta.actions)
         site, site_seed, water = self.site(stream, rnd, i)
         renderer = Renderer(site, camera, water=water, seed=site_seed)
+        controller = self.controller(session)
         run = fly(
-            site, self.controller(session), camera=camera, vehicle=vehicle, renderer=renderer,
+            site, controller, camera=camera, vehicle=vehicle, renderer=renderer,
             seed=site_seed, record_frames=record, max_steps=self.cfg.steps,
         )  # fmt: skip
+        self.held_frames += controller.navigator.bad_frames
         return run, site, site_seed, water, camera, vehicle
 
 
@@ -198,7 +201,7 @@ def _append_frames_csv(path: Path, rows: list[dict]) -> None:
 def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_spec) -> int:
     """Label a run's frames with the expert and append frames + labels to the dataset."""
     from uivnav.label.expert import Expert, ExpertConfig
-    from uivnav.perception.dataset import WATER_FIELDS, write_frame
+    from uivnav.perception.dataset import WATER_FIELDS, frame_name, write_frame
     from uivnav.sim.vehicle import Pose, altitude
 
     for sub in ("rgb", "depth", "seg"):
@@ -213,11 +216,11 @@ def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_spec
     for j, frame in enumerate(run.frames):
         pose = Pose(*run.poses[j])
         action = expert.label(frame.depth, frame.seg, pose.pitch)
-        fid = f"{next_id:06d}"
+        fid = str(next_id)  # as `uivnav dataset` writes it; files are zero-padded
         write_frame(root, next_id, frame.rgb, frame.depth, frame.seg)
         if with_ir:
             ir = segdepth(frame.depth, frame.seg, ir_spec.max_depth_m, ir_spec.cmap)
-            _save_png(ir, root / "ir" / f"{fid}.png")
+            _save_png(ir, root / "ir" / frame_name(next_id))
         row = {
             "frame_id": fid, "world": site.name, "site_index": -1, "ooi": site.ooi,
             "site_seed": site_seed, "seed": run.seed, "x_m": pose.x, "y_m": pose.y,
@@ -268,7 +271,7 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             "val_yaw_exact": meta.metrics.get("yaw_exact"),
             "val_pitch_exact": meta.metrics.get("pitch_exact"),
         }
-        runs = []
+        runs, flyer.held_frames = [], 0
         for i in tqdm(
             range(cfg.eval_sites), desc=f"round {rnd}: evaluate", disable=not cfg.progress
         ):
@@ -281,6 +284,7 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             "eval_endings": " ".join(
                 f"{k}:{v}" for k, v in sorted(Counter(r.termination for r in runs).items())
             ),
+            "eval_held_frames": flyer.held_frames,
             "frames_added": 0,
         }
         if rnd < cfg.rounds:

@@ -4,11 +4,14 @@ A :class:`Scene` turns a :class:`~uivnav.sim.world.SiteMap` and a seed into a fi
 (≈5 cm: seabed relief, sand ripples, oyster shells or boulders inside OOI cells) with albedo and
 shading textures; obstacles are vertical-walled blocks ``obstacle_height_m`` tall on their site
 cells. :class:`Renderer` marches one ray per pixel (numba, parallel over image rows) against
-that heightfield, accelerated by a pyramid of dilated max-height grids, refines the hit by
-bisection and returns a :class:`Frame`:
+that heightfield: a max-height mipmap lets it skip whole blocks the ray passes above, then it
+steps one fine cell at a time near the surface, and refines the hit by a bisection and a secant
+step (wall hits are computed exactly on the cell boundary). It returns a :class:`Frame`:
 
 - ``depth``: z-depth (distance along the optical axis) of the hit, ``camera.max_range_m`` where
-  nothing is hit within range; exact for the rendered geometry up to the bisection (< 1 mm).
+  nothing is hit within range. It is the depth of the rendered geometry: against a 30-step
+  bisection the median error is ~10 µm and 99 % of pixels are within 7 mm (features thinner
+  than the 5 cm sampling step can be missed).
 - ``seg``: the site class (0 sand, 1 OOI, 2 obstacle) of the cell that was hit; 0 off the site
   (the seabed continues as sand outside the site rectangle) and where nothing is hit.
 - ``rgb``: the underwater image-formation model of :mod:`uivnav.sim.optics`,
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, parallel_chunksize, prange
 from PIL import Image
 from scipy import ndimage
 
@@ -41,7 +44,7 @@ from uivnav.sim.vehicle import Pose
 from uivnav.sim.world import OBSTACLE, OOI, OOI_RELIEF_M, SAND, SiteMap
 
 FINE_M = 0.05  # target size of a render-grid cell (m)
-LEVEL_CELLS = (2, 8, 32, 128)  # block sizes (fine cells) of the max-height pyramid
+LEVEL_CELLS = (2, 8, 32, 128)  # block sizes (fine cells) of the max-height pyramid (× 4 each)
 ENVELOPE_MARGIN_M = 0.01  # slack on the max grids
 OUTSIDE_STEP = 4.0  # off-site sand is smooth: march it in coarser steps
 SAND_TILE = 256  # periodic sand texture tile (fine cells)
@@ -51,6 +54,7 @@ WALL_SEAM_M = 1.2  # spacing of the horizontal seams drawn on obstacle walls
 FADE_FRACTION = 0.25  # share of the range that fades into the veiling light
 SHADE_SCALE = 1.25  # shading is stored as uint8 · SHADE_SCALE / 255
 LUT_STEP_M = 0.005  # resolution of the attenuation look-up tables
+ROW_CHUNK = 4  # image rows a render thread takes at a time (dynamic scheduling)
 
 
 @dataclass(frozen=True)
@@ -78,7 +82,7 @@ class Scene:
     relief: np.ndarray  # (rows, cols) float32, south-up
     tile_height: np.ndarray  # (P, P) float32 periodic sand ripples (for off-site seabed)
     tile_tex: np.ndarray  # (P, P, 4) uint8
-    levels: np.ndarray  # (L, Hb, Wb) float32 block maxima incl. obstacles
+    levels: np.ndarray  # (L, Hb, Wb) float32 block maxima (obstacles and a 1-cell border in)
     level_dims: np.ndarray  # (L, 2) int64 rows, cols of each level
     max_height: float
     outside_max: float  # off-site sand never rises above this
@@ -338,7 +342,7 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
     return relief[min(max(cj, 0), rows - 1), min(max(ci, 0), cols - 1)] + h, np.uint8(SAND)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,)."""
     u = x * inv_f + 0.5
@@ -366,7 +370,7 @@ def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     out[3] *= SHADE_SCALE
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _enter_rect(px, py, dx, dy, width_m, height_m):
     """Ray parameter at which a ray from (px, py) outside the rectangle enters it (1e30: never)."""
     t0, t1 = 0.0, 1e30
@@ -385,7 +389,7 @@ def _enter_rect(px, py, dx, dy, width_m, height_m):
     return t0 if t0 <= t1 else 1e30
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _encode(val, gain, noise_sigma, seed, idx):
     """Linear value → gamma-2 uint8 with gain and (if sigma > 0) hash-seeded Gaussian noise."""
     v = math.sqrt(max(val * gain, 0.0))
@@ -419,7 +423,7 @@ def _render_row(
     n_levels = level_cells.shape[0]
     inv_f, inv_res, inv_lut = 1.0 / f, 1.0 / res, 1.0 / LUT_STEP_M
     n_lut_r, n_lut_z = lut_range.shape[0] - 1, lut_z.shape[0] - 1
-    inv_bm = np.zeros(n_levels + 1)  # the extra 0 stops climbing above the top level
+    inv_bm = np.empty(n_levels)
     for k in range(n_levels):
         inv_bm[k] = inv_f / level_cells[k]
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -479,10 +483,12 @@ def _render_row(
                     s_lo, f_lo = s, -1.0
                     if t_exit <= t_down:
                         s += t_exit + 1e-6
-                        # climb only into a parent block not yet tried
-                        iu = inv_bm[lvl + 1]
-                        nx, ny = ox + s * dx, oy + s * dy
-                        if int(nx * iu) != int(px * iu) or int(ny * iu) != int(py * iu):
+                        # climb only into a parent block not yet tried (parents hold 4 × 4)
+                        if tx <= ty:
+                            climb = (bi >> 2) != ((bi + (1 if dx > 0.0 else -1)) >> 2)
+                        else:
+                            climb = (bj >> 2) != ((bj + (1 if dy > 0.0 else -1)) >> 2)
+                        if climb and lvl < n_levels - 1:
                             lvl += 1
                         continue
                     s += t_down
@@ -605,6 +611,10 @@ class Renderer:
 
     ``seed`` fixes the procedural scene (shell and rock layout, textures); ``water`` is a
     preset name or a :class:`~uivnav.sim.optics.WaterType` and may be changed between frames.
+    ``white_balance`` (0 none … 1 full) is how much the camera corrects the colour cast of the
+    light at the seabed; ``noise_sigma`` (pixel noise, in 0..1 image units) and ``gain_jitter``
+    (per-frame gain) apply when :meth:`render` gets an ``rng``; ``fine_step`` is the march step
+    near the surface, in render cells.
     """
 
     def __init__(
@@ -689,12 +699,13 @@ class Renderer:
         rgb = np.empty((cam.height, cam.width, 3), np.uint8)
         depth = np.empty((cam.height, cam.width), np.float32)
         seg = np.empty((cam.height, cam.width), np.uint8)
-        _render_kernel(
-            self._rays, rot, np.array([pose.x, pose.y, pose.z]), sc.height, sc.tex, sc.classes,
-            sc.relief, sc.tile_height, sc.tile_tex, sc.levels, sc.level_dims, self._level_cells,
-            params, self._sun, self._b_inf, self._lut_range, self._lut_z, seed, gain, rgb,
-            depth, seg,
-        )  # fmt: skip
+        with parallel_chunksize(ROW_CHUNK):  # threads take rows as they free up
+            _render_kernel(
+                self._rays, rot, np.array([pose.x, pose.y, pose.z]), sc.height, sc.tex,
+                sc.classes, sc.relief, sc.tile_height, sc.tile_tex, sc.levels, sc.level_dims,
+                self._level_cells, params, self._sun, self._b_inf, self._lut_range, self._lut_z,
+                seed, gain, rgb, depth, seg,
+            )  # fmt: skip
         return Frame(rgb, depth, seg)
 
 

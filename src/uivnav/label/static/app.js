@@ -10,7 +10,7 @@ const S = {
   idx: 0, yaw: CENTER, pitch: CENTER, dir: 1,
   showRgb: true, prefetch: 8, ready: false,
   cache: new Map(), bad: {}, problems: [],
-  pending: 0, showToken: 0, timings: [],
+  pending: 0, showToken: 0, timings: [], drawn: null,
 };
 window.uivnav = S; // inspected by the browser test
 
@@ -211,6 +211,7 @@ function show(i, t0 = null) {
     if (token !== S.showToken) return;
     drawBitmap($("ir"), bmp);
     drawOverlay();
+    S.drawn = i;
     if (t0 !== null) {
       const ms = performance.now() - t0;
       S.timings.push(ms);

@@ -1,0 +1,170 @@
+"""The benchmark end to end on a tiny site, the method registry and every bad input."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uivnav.cli import main
+from uivnav.errors import UivnavError
+from uivnav.evaluate import benchmark as bench
+from uivnav.evaluate.benchmark import (
+    CSV_COLUMNS,
+    METHODS,
+    BenchmarkConfig,
+    MethodSpec,
+    register_method,
+    run_benchmark,
+)
+from uivnav.sim.scenarios import Canvas
+from uivnav.sim.world import StartPose, save_site
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    c = Canvas(30.0, 20.0, 0.25)
+    c.ooi = c.ellipse(15.0, 10.0, 7.0, 4.0)
+    c.obstacle = c.disc(22.0, 15.0, 1.2)
+    site = c.site("tiny_reef", "oyster", StartPose(3.0, 10.0, 0.0, 4.0))
+    return str(save_site(site, tmp_path_factory.mktemp("world") / "tiny_reef.yaml"))
+
+
+@pytest.fixture(scope="module")
+def result(world, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "out"
+    cfg = BenchmarkConfig(
+        worlds=[world], methods=["bcd", "bb"], seeds=2, budget_m=30.0, out=str(out),
+        workers=2, progress=False,
+    )  # fmt: skip
+    return out, run_benchmark(cfg)
+
+
+def test_writes_every_file(result):
+    out, _ = result
+    for name in ("metrics.csv", "summary.json", "report.md", "bars.png", "trajectories.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert (out / "trajectories_tiny_reef.png").is_file()
+    runs = sorted(p.name for p in (out / "runs").iterdir())
+    assert runs == [f"tiny_reef__{m}__s{s}.npz" for m in ("bb", "bcd") for s in (0, 1)]
+    with np.load(out / "runs" / "tiny_reef__bb__s0.npz") as npz:
+        assert npz["poses"].shape[1] == 5 and npz["path"].shape[1] == 3
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".out.")]  # no temp left
+
+
+def test_metrics_csv_has_one_row_a_run(result):
+    out, _ = result
+    df = pd.read_csv(out / "metrics.csv")
+    assert list(df.columns) == list(CSV_COLUMNS)
+    assert list(zip(df.method, df.seed, strict=True)) == [
+        ("bcd", 0),
+        ("bcd", 1),
+        ("bb", 0),
+        ("bb", 1),
+    ]
+    bb = df[df.method == "bb"]
+    assert (bb.path_length_m >= 30.0).all() and (bb.path_length_m < 32.0).all()  # budget
+    assert (bb.termination == "budget").all()
+    bcd = df[df.method == "bcd"]
+    assert (bcd.termination == "done").all() and (bcd.collisions == 0).all()
+    assert (bcd.site_coverage >= 0.95).all()
+    assert bcd.budget_m.isna().all()  # BCD flies its whole plan
+
+
+def test_summary_and_report(result):
+    out, summary = result
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk == json.loads(json.dumps(summary))
+    site = summary["sites"]["tiny_reef"]
+    df = pd.read_csv(out / "metrics.csv")
+    bb = df[df.method == "bb"]
+    assert site["methods"]["bb"]["ooi_fraction"] == pytest.approx(bb.ooi_fraction.mean())
+    assert site["oyster_site"] and site["budget_m"] == 30.0
+    head = summary["headline"]
+    assert head["bcd"]["ooi_fraction_vs_bcd"] == pytest.approx(1.0)
+    expect = bb.ooi_fraction.mean() / df[df.method == "bcd"].ooi_fraction.mean()
+    assert head["bb"]["ooi_fraction_vs_bcd"] == pytest.approx(expect)
+    report = (out / "report.md").read_text()
+    assert "uivnav benchmark --world" in report and "--methods bcd,bb" in report
+    assert "1.36×" in report and "−29%" in report and "−70%" in report
+    assert "trajectories_tiny_reef.png" in report
+
+
+def test_rerun_replaces_a_previous_result(world, tmp_path):
+    out = tmp_path / "again"
+    cfg = BenchmarkConfig(worlds=[world], methods=["bb"], seeds=1, budget_m=5.0, out=str(out),
+                          workers=1, progress=False)  # fmt: skip
+    run_benchmark(cfg)
+    (out / "stale.txt").write_text("old")
+    run_benchmark(cfg)
+    assert not (out / "stale.txt").exists() and (out / "summary.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again"]
+
+
+def test_failure_midway_leaves_nothing(world, tmp_path, monkeypatch):
+    def boom(task):
+        raise RuntimeError("worker died")
+
+    monkeypatch.setattr(bench, "_fly_one", boom)
+    out = tmp_path / "never"
+    with pytest.raises(RuntimeError):
+        run_benchmark(BenchmarkConfig(worlds=[world], methods=["bcd"], out=str(out), workers=1,
+                                      progress=False))  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_and_unavailable_methods_are_refused(world, tmp_path):
+    with pytest.raises(UivnavError, match=r"unknown method 'expertt'; available: bcd, bb"):
+        run_benchmark(BenchmarkConfig(worlds=[world], methods=["expertt"], out=str(tmp_path / "o")))
+    register_method(MethodSpec("later", "plugged in later", "uivnav.nowhere:factory"))
+    try:
+        with pytest.raises(UivnavError, match=r"method 'later' is not available.*available: bcd"):
+            run_benchmark(BenchmarkConfig(worlds=[world], methods=["later"], out=str(tmp_path)))
+        assert "later" not in bench.available_methods()
+    finally:
+        METHODS.pop("later")
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_inputs(world, tmp_path):
+    with pytest.raises(UivnavError, match="unknown scenario 'atlantis'"):
+        run_benchmark(BenchmarkConfig(scenarios=["atlantis"], out=str(tmp_path / "a")))
+    with pytest.raises(UivnavError, match="does not exist"):
+        run_benchmark(BenchmarkConfig(worlds=[str(tmp_path / "missing.yaml")], out=str(tmp_path)))
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("name: [unclosed")
+    with pytest.raises(UivnavError, match="not valid YAML"):
+        run_benchmark(BenchmarkConfig(worlds=[str(broken)], out=str(tmp_path / "b")))
+    for budget in (0.0, -5.0, float("nan")):
+        with pytest.raises(UivnavError, match="budget_m"):
+            BenchmarkConfig(budget_m=budget)
+    with pytest.raises(UivnavError, match="seeds"):
+        BenchmarkConfig(seeds=0)
+    with pytest.raises(UivnavError, match="workers"):
+        BenchmarkConfig(workers=0)
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("not a folder")
+    with pytest.raises(UivnavError, match="cannot write the output folder"):
+        run_benchmark(BenchmarkConfig(worlds=[world], methods=["bcd"], out=str(blocker / "x")))
+    with pytest.raises(UivnavError, match="exists and is not a folder"):
+        run_benchmark(BenchmarkConfig(worlds=[world], methods=["bcd"], out=str(blocker)))
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "thesis.tex").write_text("precious")
+    with pytest.raises(UivnavError, match="holds no benchmark results"):
+        run_benchmark(BenchmarkConfig(worlds=[world], methods=["bcd"], out=str(busy)))
+    assert (busy / "thesis.tex").read_text() == "precious"
+
+
+def test_cli(world, tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["benchmark", "--world", world, "--methods", "bb", "--seeds", "1", "--budget-m", "10",
+            "--out", str(out), "--workers", "1"]  # fmt: skip
+    assert main(argv) == 0
+    assert (out / "report.md").is_file()
+    assert main(["benchmark", "--world", world, "--methods", "nope", "--out", str(out)]) == 2
+    assert "error: unknown method 'nope'" in capsys.readouterr().err
+    assert main(["benchmark", "--scenario", "atlantis", "--out", str(tmp_path / "z")]) == 2
+    assert main(["benchmark", "--world", world, "--budget-m", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "error: unknown scenario" in err and "error: budget_m" in err
