@@ -20,8 +20,14 @@ def world(tmp_path):
 def test_survey_writes_map_metrics_and_video(tmp_path, world):
     out = tmp_path / "survey"
     metrics = survey(
-        SurveyConfig(world=str(world), controller="random", out=str(out), budget_m=4.0,
-                     video=str(out / "s.gif"), progress=False)  # fmt: skip
+        SurveyConfig(
+            world=str(world),
+            controller="random",
+            out=str(out),
+            budget_m=4.0,
+            video=str(out / "s.gif"),
+            progress=False,
+        )  # fmt: skip
     )
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["path_length_m"] == pytest.approx(metrics["path_length_m"])
@@ -35,8 +41,16 @@ def test_survey_writes_map_metrics_and_video(tmp_path, world):
 
 def test_same_seed_same_survey(tmp_path, world):
     runs = [
-        survey(SurveyConfig(world=str(world), controller="random", out=str(tmp_path / f"r{i}"),
-                            budget_m=6.0, seed=3, progress=False))  # fmt: skip
+        survey(
+            SurveyConfig(
+                world=str(world),
+                controller="random",
+                out=str(tmp_path / f"r{i}"),
+                budget_m=6.0,
+                seed=3,
+                progress=False,
+            )
+        )  # fmt: skip
         for i in range(2)
     ]
     assert runs[0] == runs[1]

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from uivnav.errors import UivnavError
 from uivnav.evaluate.stages import Stage, run_stages
+from uivnav.files import write_text
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
@@ -307,9 +308,7 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
         },
         "sha256": {name: sha256(folder / name) for name in names},
     }
-    tmp = folder / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2, default=str))
-    os.replace(tmp, folder / "manifest.json")
+    write_text(folder / "manifest.json", json.dumps(manifest, indent=2, default=str))
     return {"files": names}
 
 
@@ -358,8 +357,4 @@ def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
     bench = root / "benchmark" / "results" / "report.md"
     if bench.is_file():
         lines += ["", bench.read_text()]
-    path = root / "report.md"
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_text(root / "report.md", "\n".join(lines) + "\n")

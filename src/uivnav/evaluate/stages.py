@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
+
+from uivnav.files import write_text
 
 
 @dataclass
@@ -70,9 +71,7 @@ def run_stages(stages: list[Stage], root: Path, log: Callable[[str], None] = pri
             "seconds": round(time.time() - t0, 1),
             "result": result,
         }
-        tmp = _stamp_path(root, stage.name).with_suffix(".tmp")
-        tmp.write_text(json.dumps(doc, indent=2, default=str))
-        os.replace(tmp, _stamp_path(root, stage.name))
+        write_text(_stamp_path(root, stage.name), json.dumps(doc, indent=2, default=str))
         results[stage.name] = result
         log(f"[{stage.name}] done in {doc['seconds']} s")
     return results

@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from uivnav.errors import UivnavError
+from uivnav.files import save_png, write_text
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.world import SiteMap, load_site
 
@@ -93,19 +94,11 @@ def survey(cfg: SurveyConfig) -> dict:
     topdown = site_image(site)
     metrics = {**run.metrics, "termination": run.termination, "site": site.name,
                "controller": cfg.controller, "seed": cfg.seed, "budget_m": budget}  # fmt: skip
-    _save(_map_with_path(topdown, site, run.path, run.poses[-1]), out / "trajectory.png")
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2))
-    os.replace(tmp, out / "metrics.json")
+    save_png(_map_with_path(topdown, site, run.path, run.poses[-1]), out / "trajectory.png")
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2))
     if cfg.video:
         write_video(Path(cfg.video), run, site, topdown, controller, cfg.fps, cfg.progress)
     return metrics
-
-
-def _save(img: np.ndarray, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    Image.fromarray(img).save(tmp)
-    os.replace(tmp, path)
 
 
 def _to_px(site: SiteMap, img_shape, xy: np.ndarray) -> list[tuple[float, float]]:

@@ -23,6 +23,7 @@ from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from uivnav.errors import UivnavError
+from uivnav.files import save_png
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 
 FRAMES_CSV = "frames.csv"
@@ -260,19 +261,13 @@ class FrameDataset(Dataset):
 # --- writing ---------------------------------------------------------------------------------
 
 
-def _save_png(arr: np.ndarray, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    Image.fromarray(arr).save(tmp, format="PNG")
-    os.replace(tmp, path)
-
-
 def write_frame(root: Path, frame_id: int, rgb, depth, seg) -> None:
     """Write one frame's three PNGs atomically (depth as 16-bit millimetres)."""
     name = frame_name(frame_id)
     mm = np.clip(np.round(np.asarray(depth, np.float64) * MM), 0, 65535).astype(np.uint16)
-    _save_png(np.ascontiguousarray(rgb, np.uint8), root / "rgb" / name)
-    _save_png(mm, root / "depth" / name)
-    _save_png(np.ascontiguousarray(seg, np.uint8), root / "seg" / name)
+    save_png(np.ascontiguousarray(rgb, np.uint8), root / "rgb" / name)
+    save_png(mm, root / "depth" / name)
+    save_png(np.ascontiguousarray(seg, np.uint8), root / "seg" / name)
 
 
 def _append_rows(path: Path, rows: Sequence[dict]) -> None:
@@ -471,5 +466,5 @@ def write_ir(
         if perception is not None:
             depth, seg = perception.predict(rgb, (depth, seg))
         ir = segdepth(depth, seg, max_depth_m, cmap)
-        _save_png(ir, out / frame_name(ds.frames["frame_id"][i]))
+        save_png(ir, out / frame_name(ds.frames["frame_id"][i]))
     return out

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from PIL import Image
 from tqdm import tqdm
 
 from uivnav.errors import UivnavError
+from uivnav.files import save_png
 from uivnav.label.labels import EXPERT_ANNOTATOR, append_labels, make_label
 from uivnav.perception.ir import segdepth
 from uivnav.policy.model import load_checkpoint
@@ -172,12 +172,6 @@ def _next_frame_id(root: Path) -> int:
     return max(ids, default=-1) + 1
 
 
-def _save_png(arr: np.ndarray, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    Image.fromarray(arr).save(tmp, format="PNG")
-    os.replace(tmp, path)
-
-
 def _append_frames_csv(path: Path, rows: list[dict]) -> None:
     """Append rows under the file's own header (perception's columns for a new file)."""
     from uivnav.perception.dataset import COLUMNS
@@ -220,7 +214,7 @@ def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_spec
         write_frame(root, next_id, frame.rgb, frame.depth, frame.seg)
         if with_ir:
             ir = segdepth(frame.depth, frame.seg, ir_spec.max_depth_m, ir_spec.cmap)
-            _save_png(ir, root / "ir" / frame_name(next_id))
+            save_png(ir, root / "ir" / frame_name(next_id))
         row = {
             "frame_id": fid, "world": site.name, "site_index": -1, "ooi": site.ooi,
             "site_seed": site_seed, "seed": run.seed, "x_m": pose.x, "y_m": pose.y,

@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit, parallel_chunksize, prange
-from PIL import Image
 from scipy import ndimage
 
 from uivnav.errors import UivnavError
+from uivnav.files import save_png
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.optics import DEFAULT_WATER, WaterType, water_type
 from uivnav.sim.vehicle import Pose
@@ -743,12 +743,6 @@ def topdown_image(site: SiteMap, scale: int = 2) -> np.ndarray:
 # --- image files and CLI entry points --------------------------------------------------------
 
 
-def _save_png(img: np.ndarray, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    Image.fromarray(img).save(tmp, format="PNG")
-    os.replace(tmp, path)
-
-
 def save_frame(frame: Frame, out_dir: Path, stem: str) -> list[Path]:
     """Write ``rgb/STEM.png``, ``depth/STEM.png`` (16-bit mm) and ``seg/STEM.png`` (8-bit)."""
     paths = []
@@ -756,7 +750,7 @@ def save_frame(frame: Frame, out_dir: Path, stem: str) -> list[Path]:
     for sub, img in (("rgb", frame.rgb), ("depth", depth_mm), ("seg", frame.seg)):
         (out_dir / sub).mkdir(parents=True, exist_ok=True)
         path = out_dir / sub / f"{stem}.png"
-        _save_png(img, path)
+        save_png(img, path)
         paths.append(path)
     return paths
 
@@ -812,7 +806,7 @@ def render_job(job: RenderJob) -> list[Path]:
         written += save_frame(frame, job.out, f"{n:06d}")
         (job.out / "panel").mkdir(exist_ok=True)
         panel_path = job.out / "panel" / f"{n:06d}.png"
-        _save_png(frame_panel(frame, job.camera.max_range_m), panel_path)
+        save_png(frame_panel(frame, job.camera.max_range_m), panel_path)
         written.append(panel_path)
         track.append((pose.x, pose.y))
         if vcfg is not None:
@@ -825,7 +819,7 @@ def render_job(job: RenderJob) -> list[Path]:
         col = int(x / job.site.resolution_m * scale)
         row = int((job.site.height_m - y) / job.site.resolution_m * scale)
         top[max(row - 2, 0) : row + 3, max(col - 2, 0) : col + 3] = (255, 220, 0)
-    _save_png(top, job.out / "topdown.png")
+    save_png(top, job.out / "topdown.png")
     written.append(job.out / "topdown.png")
     return written
 

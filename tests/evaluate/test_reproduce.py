@@ -1,0 +1,40 @@
+"""End-to-end smoke run of ``uivnav reproduce`` at the tiny profile: every stage, a benchmark."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from uivnav.cli import main
+from uivnav.evaluate.reproduce import ReproduceConfig, sha256
+
+STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock", "policy_data", "bc",
+          "dagger", "models", "benchmark")  # fmt: skip
+
+
+@pytest.mark.slow
+def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
+    out = tmp_path / "repro"
+    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--threads", "1"]) == 0
+    for stage in STAGES:
+        assert (out / stage / "stage.json").is_file(), stage
+    manifest = json.loads((out / "models" / "manifest.json").read_text())
+    for name, digest in manifest["sha256"].items():
+        assert sha256(out / "models" / name) == digest
+    assert manifest["perception"]["rock"]["seg"] == "seg_rock.onnx"
+    rows = pd.read_csv(out / "benchmark" / "results" / "metrics.csv")
+    assert {"uivnav", "uivnav-gt-ir", "expert", "bcd", "bb"} <= set(rows["method"])
+    assert set(rows["site"]) == {"e_shape", "rock_reef"}
+    report = (out / "report.md").read_text()
+    assert "DAgger" in report and "UIVNav benchmark" in report
+    capsys.readouterr()
+    # a second run finds every stage current and skips it
+    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--threads", "1"]) == 0
+    assert capsys.readouterr().out.count("up to date, skipped") == len(STAGES)
+
+
+def test_unknown_profile_is_refused():
+    from uivnav.errors import UivnavError
+
+    with pytest.raises(UivnavError, match="unknown profile"):
+        ReproduceConfig(profile="huge")
