@@ -316,10 +316,10 @@ def ship(models: Path, dest: Path) -> None:
     """Replace the package's shipped models with a reproduction's ``models`` folder."""
     dest.mkdir(parents=True, exist_ok=True)
     for f in dest.iterdir():
-        if f.suffix in (".onnx", ".json"):
+        if f.suffix == ".onnx" or f.name == "manifest.json":
             f.unlink()
     for f in models.iterdir():
-        if f.suffix in (".onnx", ".json"):
+        if f.suffix == ".onnx" or f.name == "manifest.json":
             shutil.copyfile(f, dest / f.name)
 
 

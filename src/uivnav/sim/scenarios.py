@@ -210,7 +210,8 @@ def _pool() -> SiteMap:
     for cx, cy in ((r_tank + 5.0 * FT, y0 + 5.0 * FT), (r_tank - 8.0 * FT, y1 - 5.0 * FT)):
         c.obstacle |= c.disc(cx, cy, 0.5 * FT)  # 1 ft buckets
     start = StartPose(x1 + 0.6, y0, 180.0, 1.5)
-    return c.site("pool", "oyster", start, obstacle_height_m=7.0, water_depth_m=25.0 * FT)
+    # the tank wall (and, as a simplification, the buckets) reach the surface: nothing flies over
+    return c.site("pool", "oyster", start, obstacle_height_m=25.0 * FT, water_depth_m=25.0 * FT)
 
 
 @dataclass(frozen=True)
