@@ -13,6 +13,21 @@ import sys
 from uivnav.errors import UivnavError
 
 
+def _write_json(path: str, obj) -> None:
+    """Write a command's JSON result atomically, creating its folder; errors are one line."""
+    import json
+    from pathlib import Path
+
+    from uivnav.files import write_text
+
+    out = Path(path)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_text(out, json.dumps(obj, indent=2, default=str) + "\n")
+    except OSError as exc:
+        raise UivnavError(f"cannot write {str(out)!r} ({exc.strerror})") from None
+
+
 def _parse_methods(text: str) -> list[str]:
     return [m.strip() for m in text.split(",") if m.strip()]
 
@@ -32,6 +47,8 @@ def _cmd_scenarios(args) -> int:
     from uivnav.sim.world import OOI, save_site
 
     if args.show is None:
+        if args.export:
+            raise UivnavError("--export needs --show NAME (the scenario to export)")
         for s in SCENARIOS.values():
             print(f"{s.name:20s} {s.ooi:7s} {s.description}")
         return 0
@@ -364,9 +381,6 @@ def _add_perception_eval(sub) -> None:
 
 
 def _run_perception_eval(args) -> int:
-    import json
-    import os
-    from pathlib import Path
 
     from uivnav.perception.infer import evaluate_perception
 
@@ -379,10 +393,7 @@ def _run_perception_eval(args) -> int:
         f"IoU {s['iou']:.3f}, F1 {s['f1']:.3f} (all pixels: IoU {s['iou_all']:.3f})"
     )
     if args.json:
-        out = Path(args.json)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(json.dumps(res, indent=2))
-        os.replace(tmp, out)
+        _write_json(args.json, res)
     return 0
 
 
@@ -430,8 +441,6 @@ def _bench_perception(targets) -> None:
 
 def _run_bench_perception(args) -> int:
     import json
-    import os
-    from pathlib import Path
 
     from uivnav.perception.infer import PerceptionBench, bench_perception
 
@@ -444,10 +453,7 @@ def _run_bench_perception(args) -> int:
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
-        out = Path(args.json)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, out)
+        _write_json(args.json, result)
     return 0
 
 
@@ -555,8 +561,6 @@ def _run_autolabel(args) -> int:
 
 
 def _run_labels_stats(args) -> int:
-    import json
-    import os
     from pathlib import Path
 
     from uivnav.label.labels import format_stats, labels_stats
@@ -565,13 +569,7 @@ def _run_labels_stats(args) -> int:
     stats = labels_stats(Path(args.dataset), names)
     print(format_stats(stats))
     if args.json:
-        out = Path(args.json)
-        tmp = out.with_name(out.name + ".tmp")
-        try:
-            tmp.write_text(json.dumps(stats, indent=2))
-            os.replace(tmp, out)
-        except OSError as exc:
-            raise UivnavError(f"cannot write {str(out)!r} ({exc.strerror})") from None
+        _write_json(args.json, stats)
     return 0
 
 

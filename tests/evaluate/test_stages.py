@@ -41,3 +41,15 @@ def test_interrupted_stage_reruns(tmp_path):
     assert not is_current(s, tmp_path)
     run_stages([s], tmp_path, log=lambda m: None)
     assert is_current(s, tmp_path) and len(calls) == 2
+
+
+def test_changed_inputs_never_resume_on_stale_files(tmp_path):
+    seen = []
+
+    def run(folder):
+        seen.append(sorted(p.name for p in folder.iterdir()))
+        (folder / "checkpoint.pt").write_text("x")
+
+    run_stages([Stage("s", run, {"v": 1})], tmp_path, log=lambda m: None)
+    run_stages([Stage("s", run, {"v": 2})], tmp_path, log=lambda m: None)
+    assert seen == [["stage.started"], ["stage.started"]]  # the old checkpoint was wiped

@@ -144,8 +144,6 @@ def sha256(path: Path) -> str:
 
 def _copy_dataset(src: Path, dst: Path) -> None:
     """A private copy of a dataset folder (DAgger appends to it)."""
-    if dst.exists():
-        return
     tmp = dst.with_name(dst.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(src, tmp)
@@ -181,7 +179,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
                 progress=cfg.progress, command=cfg.command,
             ))  # fmt: skip
             print(result.report())
-            return {"onnx": str(result.onnx), "metrics": result.metrics}
+            return {"onnx": str(Path(result.onnx).resolve()), "metrics": result.metrics}
 
         return run
 
@@ -206,12 +204,16 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
             progress=cfg.progress, resume=(folder / "checkpoints").is_dir(),
         ))  # fmt: skip
-        return {"policy": str(result.policy_path), "metrics": result.metrics}
+        return {"policy": str(Path(result.policy_path).resolve()), "metrics": result.metrics}
 
     def dagger(folder: Path) -> dict:
         from uivnav.policy.dagger import DaggerConfig, run_dagger
 
+        # DAgger rounds cannot resume halfway (frames are appended): an interrupted DAgger
+        # stage starts again from the behaviour-cloned policy and a fresh copy of the data
         data = folder / "dataset"
+        for leftover in (data, folder / "runs"):
+            shutil.rmtree(leftover, ignore_errors=True)
         _copy_dataset(root / "policy_data", data)
         bc_policy = json.loads((root / "bc" / "stage.json").read_text())["result"]["policy"]
         result = run_dagger(DaggerConfig(
@@ -223,7 +225,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
                    "bf16": cfg.bf16 and cfg.device == "cpu"},
             command=cfg.command, progress=cfg.progress,
         ))  # fmt: skip
-        return {"policy": str(result.policy_path), "rounds": result.rows}
+        return {"policy": str(Path(result.policy_path).resolve()), "rounds": result.rows}
 
     def models(folder: Path) -> dict:
         return write_models(root, folder, cfg)
@@ -314,13 +316,18 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
 
 def ship(models: Path, dest: Path) -> None:
     """Replace the package's shipped models with a reproduction's ``models`` folder."""
-    dest.mkdir(parents=True, exist_ok=True)
-    for f in dest.iterdir():
-        if f.suffix == ".onnx" or f.name == "manifest.json":
-            f.unlink()
+    tmp = dest.with_name(dest.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
     for f in models.iterdir():
         if f.suffix == ".onnx" or f.name == "manifest.json":
-            shutil.copyfile(f, dest / f.name)
+            shutil.copyfile(f, tmp / f.name)
+    old = dest.with_name(dest.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        os.replace(dest, old)
+    os.replace(tmp, dest)  # the package holds either the old or the new set, never a mix
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:

@@ -2,14 +2,16 @@
 
 Each stage writes into its own folder and, last, a ``stage.json`` stamp holding the hash of its
 parameters and of the stamps of the stages it depends on. Re-running with the same inputs skips
-it; changed inputs (or a missing stamp: the stage was interrupted) run it again in the same
-folder, so stages that resume internally (training from its last checkpoint) lose nothing.
+it. A stage interrupted with the same inputs (``stage.started`` holds their hash, no stamp yet)
+runs again in the same folder, so stages that resume internally (training from its last
+checkpoint) lose nothing; a folder left by other inputs is wiped first.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -61,12 +63,17 @@ def run_stages(stages: list[Stage], root: Path, log: Callable[[str], None] = pri
             results[stage.name] = stamp.get("result") or {}
             log(f"[{stage.name}] up to date, skipped")
             continue
+        digest = _digest(stage, root)
+        started = folder / "stage.started"
+        if folder.exists() and (not started.is_file() or started.read_text() != digest):
+            shutil.rmtree(folder)  # left over from other inputs: never resume on stale state
         folder.mkdir(parents=True, exist_ok=True)
+        write_text(started, digest)  # an interrupted run with the same inputs resumes here
         t0 = time.time()
         result = stage.run(folder) or {}
         doc = {
             "stage": stage.name,
-            "digest": _digest(stage, root),
+            "digest": digest,
             "params": stage.params,
             "seconds": round(time.time() - t0, 1),
             "result": result,

@@ -97,7 +97,11 @@ def survey(cfg: SurveyConfig) -> dict:
     save_png(_map_with_path(topdown, site, run.path, run.poses[-1]), out / "trajectory.png")
     write_text(out / "metrics.json", json.dumps(metrics, indent=2))
     if cfg.video:
-        write_video(Path(cfg.video), run, site, topdown, controller, cfg.fps, cfg.progress)
+        try:
+            write_video(Path(cfg.video), run, site, topdown, controller, camera.max_range_m,
+                        cfg.fps, cfg.progress)  # fmt: skip
+        except OSError as exc:
+            raise UivnavError(f"cannot write the video {cfg.video!r} ({exc.strerror})") from None
     return metrics
 
 
@@ -129,14 +133,18 @@ def _map_with_path(topdown: np.ndarray, site: SiteMap, path: np.ndarray, pose) -
     return np.asarray(img)
 
 
-def _ir_of(frame, controller) -> np.ndarray:
-    """The IR the controller saw: its nets' for the Navigator, else the ground truth's."""
+def _ir_of(frame, controller, max_depth_m: float) -> np.ndarray:
+    """The IR the controller saw: the Navigator's own, else the ground truth's."""
     from uivnav.perception.ir import segdepth
+    from uivnav.policy.navigator import BadFrame
 
     navigator = getattr(controller, "navigator", None)
     if navigator is not None:
-        return navigator.perception.predict_ir(frame.rgb, (frame.depth, frame.seg))
-    return segdepth(frame.depth, frame.seg, float(frame.depth.max()))
+        try:
+            return navigator.ir_for(frame.rgb, (frame.depth, frame.seg))
+        except BadFrame:  # a frame the Navigator held course on: show the ground truth
+            pass
+    return segdepth(frame.depth, frame.seg, max_depth_m)
 
 
 def _fit(img: np.ndarray, height: int) -> np.ndarray:
@@ -144,7 +152,9 @@ def _fit(img: np.ndarray, height: int) -> np.ndarray:
     return np.asarray(Image.fromarray(img).resize((w, height), Image.Resampling.NEAREST))
 
 
-def video_frames(run, site: SiteMap, topdown: np.ndarray, controller, progress: bool = True):
+def video_frames(
+    run, site: SiteMap, topdown: np.ndarray, controller, max_depth_m: float, progress: bool = True
+):
     """Panels (camera | IR | map so far), one per control step."""
     from tqdm import tqdm
 
@@ -153,16 +163,18 @@ def video_frames(run, site: SiteMap, topdown: np.ndarray, controller, progress: 
         track = run.poses[: i + 1, :3]
         panel = [
             _fit(frame.rgb, PANEL_HEIGHT),
-            _fit(_ir_of(frame, controller), PANEL_HEIGHT),
+            _fit(_ir_of(frame, controller, max_depth_m), PANEL_HEIGHT),
             _map_with_path(small_map, site, track, run.poses[i]),
         ]
         gap = np.full((PANEL_HEIGHT, 6, 3), 20, np.uint8)
         yield np.concatenate([panel[0], gap, panel[1], gap, panel[2]], axis=1)
 
 
-def write_video(path: Path, run, site, topdown, controller, fps: int, progress: bool) -> Path:
+def write_video(
+    path: Path, run, site, topdown, controller, max_depth_m: float, fps: int, progress: bool
+) -> Path:
     """Write the survey animation atomically (GIF with Pillow, MP4 with OpenCV)."""
-    frames = list(video_frames(run, site, topdown, controller, progress))
+    frames = list(video_frames(run, site, topdown, controller, max_depth_m, progress))
     if not frames:
         raise UivnavError("the survey recorded no frames to animate")
     path.parent.mkdir(parents=True, exist_ok=True)

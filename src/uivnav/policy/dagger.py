@@ -23,6 +23,7 @@ import math
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +136,13 @@ class _Flyer:
         )
         return site, site_seed, random_water(rng)
 
+    def ir_of(self, frame, ir_spec) -> np.ndarray:
+        """The IR the policy sees for a frame: the trained nets' when it flies with them."""
+        depth, seg = (frame.depth, frame.seg)
+        if self.perception is not None:
+            depth, seg = self.perception.predict(frame.rgb)
+        return segdepth(depth, seg, ir_spec.max_depth_m, ir_spec.cmap)
+
     def controller(self, session: PolicySession) -> NavigatorController:
         if self.perception is None:
             return NavigatorController.ground_truth_ir(session)
@@ -192,8 +200,12 @@ def _append_frames_csv(path: Path, rows: list[dict]) -> None:
         os.fsync(f.fileno())
 
 
-def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_spec) -> int:
-    """Label a run's frames with the expert and append frames + labels to the dataset."""
+def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_of) -> int:
+    """Label a run's frames with the expert and append frames + labels to the dataset.
+
+    ``ir_of(frame)`` makes the IR stored in ``ir/``: the one the policy saw when it flew (the
+    trained nets' with ``--controller nets``), the same kind the rest of ``ir/`` holds.
+    """
     from uivnav.label.expert import Expert, ExpertConfig
     from uivnav.perception.dataset import WATER_FIELDS, frame_name, write_frame
     from uivnav.sim.vehicle import Pose, altitude
@@ -213,8 +225,7 @@ def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_spec
         fid = str(next_id)  # as `uivnav dataset` writes it; files are zero-padded
         write_frame(root, next_id, frame.rgb, frame.depth, frame.seg)
         if with_ir:
-            ir = segdepth(frame.depth, frame.seg, ir_spec.max_depth_m, ir_spec.cmap)
-            save_png(ir, root / "ir" / frame_name(next_id))
+            save_png(ir_of(frame), root / "ir" / frame_name(next_id))
         row = {
             "frame_id": fid, "world": site.name, "site_index": -1, "ooi": site.ooi,
             "site_seed": site_seed, "seed": run.seed, "x_m": pose.x, "y_m": pose.y,
@@ -285,7 +296,7 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             added = 0
             for i in tqdm(range(cfg.sites), desc=f"round {rnd}: collect", disable=not cfg.progress):
                 added += append_run(root, *flyer.fly(session, COLLECT_STREAM, rnd, i, record=True),
-                                    session.meta.ir)  # fmt: skip
+                                    partial(flyer.ir_of, ir_spec=session.meta.ir))  # fmt: skip
             row["frames_added"] = added
             policy_pt = train(out / f"round_{rnd + 1:02d}", policy_pt, cfg.epochs)
         rows.append(row)

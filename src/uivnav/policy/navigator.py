@@ -105,22 +105,26 @@ class Navigator:
         ``truth`` = the simulator's ``(depth, seg)``, used only by a ground-truth perception.
         """
         try:
-            if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8:
-                raise BadFrame(f"frame must be a uint8 array, got {_describe(rgb)}")
-            if rgb.ndim != 3 or rgb.shape[2] != 3:
-                raise BadFrame(f"frame must be H×W×3 RGB, got shape {rgb.shape}")
-            try:
-                if getattr(self.perception, "needs_truth", False):
-                    depth, seg = self.perception.predict(rgb, truth)
-                else:
-                    depth, seg = self.perception.predict(rgb)
-            except Exception as exc:
-                raise BadFrame(f"perception failed: {exc}") from exc
-            return self._act_ir(self._ir(depth, seg))
+            return self._act_ir(self.ir_for(rgb, truth))
         except BadFrame as exc:
             return self._hold(str(exc))
         except Exception as exc:  # never stop a vehicle's loop
             return self._hold(f"unexpected {type(exc).__name__}: {exc}")
+
+    def ir_for(self, rgb: np.ndarray, truth=None) -> np.ndarray:
+        """The IR :meth:`act` feeds the policy for this frame; raises :class:`BadFrame`."""
+        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8:
+            raise BadFrame(f"frame must be a uint8 array, got {_describe(rgb)}")
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise BadFrame(f"frame must be H×W×3 RGB, got shape {rgb.shape}")
+        try:
+            if getattr(self.perception, "needs_truth", False):
+                depth, seg = self.perception.predict(rgb, truth)
+            else:
+                depth, seg = self.perception.predict(rgb)
+        except Exception as exc:
+            raise BadFrame(f"perception failed: {exc}") from exc
+        return self._ir(depth, seg)
 
     def act_depth_seg(self, depth: np.ndarray, seg: np.ndarray) -> Action:
         """The action for a depth map (m) and class ids (e.g. ground truth); HOLD if bad."""

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +36,7 @@ from numba import njit, parallel_chunksize, prange
 from scipy import ndimage
 
 from uivnav.errors import UivnavError
-from uivnav.files import save_png
+from uivnav.files import save_png, write_text
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.optics import DEFAULT_WATER, WaterType, water_type
 from uivnav.sim.vehicle import Pose
@@ -882,7 +881,5 @@ def bench_render(cfg: RenderBench, json_path: Path | None = None) -> dict:
     }
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = json_path.with_name(json_path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, json_path)
+        write_text(json_path, json.dumps(result, indent=2) + "\n")
     return result

@@ -15,6 +15,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from uivnav.errors import UivnavError
+from uivnav.files import save_png, write_text
 
 SAND, OOI, OBSTACLE = 0, 1, 2
 CLASS_COLOURS = {SAND: (0, 0, 0), OOI: (0, 255, 0), OBSTACLE: (255, 0, 0)}
@@ -174,10 +175,6 @@ class SiteMap:
         """World z of the start pose."""
         return float(self.relief[self.cell(self.start.x_m, self.start.y_m)]) + self.start.altitude_m
 
-    def boundary_and_obstacles(self):
-        """What a coverage planner may know: the site rectangle and the obstacle mask."""
-        return (self.width_m, self.height_m), self.classes == OBSTACLE
-
 
 # --- file format -----------------------------------------------------------------------------
 
@@ -255,15 +252,22 @@ def load_site(path: str | Path) -> SiteMap:
         )
     except (TypeError, ValueError, AttributeError):
         raise UivnavError(f"site map {path}: start must hold numbers, got {start!r}") from None
+    heights = {}
+    for key, default in (("obstacle_height_m", 8.0), ("water_depth_m", 12.0)):
+        try:
+            heights[key] = float(doc.get(key, default))
+        except (TypeError, ValueError):
+            raise UivnavError(
+                f"site map {path}: {key} must be a number, got {doc[key]!r}"
+            ) from None
     return SiteMap(
         name=str(doc["name"]),
         classes=classes,
         resolution_m=float(res),
         ooi=str(doc.get("ooi", "oyster")),
-        obstacle_height_m=float(doc.get("obstacle_height_m", 8.0)),
-        water_depth_m=float(doc.get("water_depth_m", 12.0)),
         start=start_pose,
         relief=relief,
+        **heights,
     )
 
 
@@ -274,12 +278,12 @@ def save_site(site: SiteMap, path: str | Path) -> Path:
         path = path / f"{site.name}.yaml"
     path.parent.mkdir(parents=True, exist_ok=True)
     stem = path.stem
-    Image.fromarray(classes_to_rgb(site.classes)).save(path.parent / f"{stem}.png")
+    save_png(classes_to_rgb(site.classes), path.parent / f"{stem}.png")
     height_name = None
     if np.any(site.relief != 0):
         height_name = f"{stem}_height.png"
         mm = np.clip(np.round(site.relief * 1000.0), 0, 65535).astype(np.uint16)
-        Image.fromarray(mm).save(path.parent / height_name)
+        save_png(mm, path.parent / height_name)
     s = site.start
     doc = {
         "name": site.name,
@@ -296,7 +300,4 @@ def save_site(site: SiteMap, path: str | Path) -> Path:
         },
         "height_map": height_name,
     }
-    tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
-    tmp.replace(path)
-    return path
+    return write_text(path, yaml.safe_dump(doc, sort_keys=False))
