@@ -28,6 +28,15 @@ def _write_json(path: str, obj) -> None:
         raise UivnavError(f"cannot write {str(out)!r} ({exc.strerror})") from None
 
 
+def _timing_args(p, threads: int, threads_help: str) -> None:
+    """The options every per-frame speed benchmark shares."""
+    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
+    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
+    p.add_argument("--threads", type=int, default=threads, help=threads_help)
+    p.add_argument("--width", type=int, default=160)
+    p.add_argument("--height", type=int, default=120)
+
+
 def _parse_methods(text: str) -> list[str]:
     return [m.strip() for m in text.split(",") if m.strip()]
 
@@ -431,11 +440,7 @@ def _bench_perception(targets) -> None:
     p.add_argument("--depth-model", help="depth net (.pt/.onnx); default: random-init")
     p.add_argument("--seg-model", help="segmentation net (.pt/.onnx); default: random-init")
     p.add_argument("--preset", choices=("tiny", "quick", "paper"), default="quick")
-    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
-    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
-    p.add_argument("--threads", type=int, default=2, help="ONNX Runtime intra-op threads")
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=120)
+    _timing_args(p, threads=2, threads_help="ONNX Runtime intra-op threads")
     p.set_defaults(func=_run_bench_perception)
 
 
@@ -718,11 +723,7 @@ def _bench_pipeline(targets) -> None:
     p.add_argument("--backbones", default="default,resnet50",
                    help="comma-separated: default, small_cnn, mobilenet_v3_small, resnet18, "
                    "resnet50 (default: default,resnet50)")  # fmt: skip
-    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
-    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
-    p.add_argument("--threads", type=int, default=1, help="ONNX Runtime threads per model")
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=120)
+    _timing_args(p, threads=1, threads_help="ONNX Runtime threads per model")
     p.set_defaults(func=_run_bench_pipeline)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from uivnav.label.labels import LABELS_FILE, label_table, read_labels
-from uivnav.label.server import BackgroundServer, LabelServerConfig
+from uivnav.label.server import HEADLESS_CHROMIUM_FLAGS, BackgroundServer, LabelServerConfig
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
@@ -31,14 +31,7 @@ def browser():
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
     for arg in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-dev-shm-usage",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
+        *HEADLESS_CHROMIUM_FLAGS,
         "--window-size=1280,820",
         f"--user-data-dir={profile}",
     ):

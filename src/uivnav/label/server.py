@@ -43,6 +43,18 @@ from uivnav.perception.ir import DEFAULT_CMAP
 STATIC = Path(__file__).with_name("static")
 ClassId = Annotated[int, Field(ge=0, le=N_CLASSES - 1, strict=True)]
 
+# Headless Chromium as root on a closed network (no background connections, no sandbox).
+HEADLESS_CHROMIUM_FLAGS = (
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+)
+
 
 class LabelIn(BaseModel):
     """``POST /api/label``: one label (an out-of-range class is answered with HTTP 422)."""
@@ -328,14 +340,7 @@ def screenshot(config: LabelServerConfig, out: Path, size: tuple[int, int] = (12
     with BackgroundServer(config) as srv, tempfile.TemporaryDirectory() as profile:
         cmd = [
             browser,
-            "--headless=new",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-dev-shm-usage",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--no-first-run",
+            *HEADLESS_CHROMIUM_FLAGS,
             "--hide-scrollbars",
             f"--user-data-dir={profile}",
             f"--window-size={size[0]},{size[1]}",
