@@ -181,10 +181,18 @@ def _add_benchmark(sub) -> None:
         action="extend",
         nargs="+",
         metavar="NAME",
-        help="benchmark scenario(s) (default: all six unless --world is given)",
+        help="benchmark scenario(s) (default: all six unless --world or --generated is given)",
     )
     p.add_argument(
         "--world", action="extend", nargs="+", metavar="FILE", help="site-map YAML file(s)"
+    )
+    p.add_argument(
+        "--generated",
+        type=int,
+        default=0,
+        metavar="N",
+        help="add N generated oyster validation sites (never training data; tune on these, "
+        "not on the scenarios)",
     )
     p.add_argument(
         "--methods",
@@ -207,7 +215,8 @@ def _cmd_benchmark(args) -> int:
     from uivnav.evaluate.benchmark import BenchmarkConfig, run_benchmark
 
     cfg = BenchmarkConfig(
-        scenarios=args.scenario, worlds=args.world, methods=args.methods, seeds=args.seeds,
+        scenarios=args.scenario, worlds=args.world, generated=args.generated,
+        methods=args.methods, seeds=args.seeds,
         budget_m=args.budget_m, out=args.out, workers=args.workers, models_dir=args.models_dir,
     )  # fmt: skip
     summary = run_benchmark(cfg)
@@ -627,7 +636,12 @@ def _add_train_policy(sub) -> None:
     p.add_argument("--out", default="runs/policy", help="output folder (default runs/policy)")
     _policy_train_args(p, "default: the profile's (tiny 2, quick 15, paper 100)")
     p.add_argument("--val-fraction", type=float, default=0.25, help="held-out share (whole worlds)")
-    p.add_argument("--no-flip", action="store_true", help="no mirrored-frame augmentation")
+    p.add_argument(
+        "--flip",
+        action="store_true",
+        help="mirrored-frame augmentation (only for mirror-symmetric labels; the expert's "
+        "search turn is one-sided)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT's last epoch")
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this policy checkpoint")
     p.add_argument("--annotator", help="train on this annotator's labels only")
@@ -647,7 +661,7 @@ def _run_train_policy(args) -> int:
     cfg = TrainConfig(
         dataset=args.dataset, out=args.out, profile=args.profile, backbone=args.backbone,
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device,
-        seed=args.seed, val_fraction=args.val_fraction, flip=not args.no_flip, bf16=args.bf16,
+        seed=args.seed, val_fraction=args.val_fraction, flip=args.flip, bf16=args.bf16,
         resume=args.resume, init=args.init, annotator=args.annotator,
         loss=LossConfig(args.lam, args.sigma), ir=ir, threads=args.threads,
         command=_policy_command(args, ("dataset",)),

@@ -168,3 +168,16 @@ def test_cli(world, tmp_path, capsys):
     assert main(["benchmark", "--world", world, "--budget-m", "-1"]) == 2
     err = capsys.readouterr().err
     assert "error: unknown scenario" in err and "error: budget_m" in err
+
+
+def test_generated_validation_sites_are_fixed_and_only_added_when_asked():
+    sites = bench._resolve_sites(BenchmarkConfig(generated=2))
+    assert [s.name for s, _ in sites] == ["generated_000", "generated_001"]
+    assert all(oyster for _, oyster in sites)
+    assert [(s.width_m, s.height_m) for s, _ in sites] == [(60.0, 40.0), (40.0, 30.0)]
+    again = bench._resolve_sites(BenchmarkConfig(generated=1))[0][0]
+    assert np.array_equal(again.classes, sites[0][0].classes)  # same site every time
+    with_scenario = bench._resolve_sites(BenchmarkConfig(scenarios=["pool"], generated=1))
+    assert [s.name for s, _ in with_scenario] == ["pool", "generated_000"]
+    with pytest.raises(UivnavError, match="generated"):
+        BenchmarkConfig(generated=-1)

@@ -60,14 +60,14 @@ def test_ooi_only_on_the_left_turns_left():
     assert expert().label(*mirrored, 0.0).yaw_class < CENTER_CLASS
 
 
-def test_ooi_dead_ahead_and_flat_sand_keep_straight_and_level():
+def test_ooi_dead_ahead_keeps_straight_and_level():
     assert expert().label(*frame(ooi=[(3.0, 15.0, -2.0, 2.0)]), 0.0) == Action(3, 3)
-    assert expert().label(*frame(), 0.0) == Action(3, 3)  # nothing in view: straight on
 
 
 def test_search_mode_sweeps_when_no_ooi_in_view():
-    assert expert(search="left").label(*frame(), 0.0).yaw_class == 6
+    assert expert().label(*frame(), 0.0) == Action(6, 3)  # the default sweeps left, level
     assert expert(search="right").label(*frame(), 0.0).yaw_class == 0
+    assert expert(search="straight").label(*frame(), 0.0) == Action(3, 3)
 
 
 def test_obstacle_dead_ahead_turns_away_and_never_into_it():
@@ -150,7 +150,7 @@ def test_controller_protocol_and_site_altitude():
     ctrl.reset(site, Pose(5, 5, 3), vehicle, np.random.default_rng(0))
     depth, seg = frame(altitude=3.0)
     obs = Observation(Pose(5, 5, 3), 0, 0.0, None, depth, seg)
-    assert ctrl.act(obs) == Action(3, 3)  # at the site's survey altitude: level
+    assert ctrl.act(obs).pitch_class == 3  # at the site's survey altitude: level
     with pytest.raises(UivnavError, match="needs depth"):
         ctrl.act(Observation(Pose(5, 5, 3), 0, 0.0))
 

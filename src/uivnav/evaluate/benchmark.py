@@ -49,6 +49,8 @@ from uivnav.sim.vehicle import VehicleConfig
 from uivnav.sim.world import OOI, SiteMap, load_site
 
 BUDGET_DIAGONALS = 2.0
+GENERATED_SEED = 90000  # generated validation site k is generate_site(default_rng(90000 + k))
+GENERATED_SIZES_M = ((60.0, 40.0), (40.0, 30.0))  # alternating: the scenarios' size, training's
 METRIC_COLUMNS = (
     "path_length_m",
     "ooi_distance_m",
@@ -205,11 +207,15 @@ def available_methods(models_dir: str | None = None) -> list[str]:
 
 @dataclass(frozen=True)
 class BenchmarkConfig:
-    """``uivnav benchmark``. No scenarios and no worlds: all six scenarios; no methods: every
-    available one; ``budget_m`` None: :data:`BUDGET_DIAGONALS` × each site's diagonal."""
+    """``uivnav benchmark``. No scenarios, worlds or generated sites: all six scenarios; no
+    methods: every available one; ``budget_m`` None: :data:`BUDGET_DIAGONALS` × each site's
+    diagonal. ``generated`` adds that many procedurally generated oyster sites
+    (``generated_000``…, seeds from :data:`GENERATED_SEED`, never used for training): the sites
+    to validate and tune on, where the benchmark scenarios must not be."""
 
     scenarios: tuple[str, ...] | list[str] | None = None
     worlds: tuple[str, ...] | list[str] | None = None
+    generated: int = 0
     methods: tuple[str, ...] | list[str] | None = None
     seeds: int = 5
     budget_m: float | None = None
@@ -227,6 +233,8 @@ class BenchmarkConfig:
         for name in ("scenarios", "worlds", "methods"):
             value = getattr(self, name)
             object.__setattr__(self, name, tuple(value) if value else ())
+        if not isinstance(self.generated, int) or not 0 <= self.generated <= 1000:
+            raise UivnavError(f"generated must be an integer in 0..1000, got {self.generated!r}")
         if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
             raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")
         if self.budget_m is not None and not (math.isfinite(self.budget_m) and self.budget_m > 0):
@@ -250,6 +258,8 @@ class BenchmarkConfig:
             parts += ["--scenario", *self.scenarios]
         if self.worlds:
             parts += ["--world", *self.worlds]
+        if self.generated:
+            parts += ["--generated", str(self.generated)]
         if self.methods:
             parts += ["--methods", ",".join(self.methods)]
         parts += ["--seeds", str(self.seeds)]
@@ -266,15 +276,19 @@ def default_budget_m(site: SiteMap) -> float:
 
 def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
     """The sites, each with whether it counts as an oyster site for the headline."""
-    from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, scenario
+    from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, generate_site, scenario
 
     sites = []
-    names = cfg.scenarios if (cfg.scenarios or cfg.worlds) else tuple(SCENARIOS)
-    for name in names:
+    chosen = cfg.scenarios or cfg.worlds or cfg.generated
+    for name in cfg.scenarios if chosen else tuple(SCENARIOS):
         sites.append((scenario(name), name in OYSTER_SCENARIOS))
     for path in cfg.worlds:
         site = load_site(path)
         sites.append((site, site.ooi == "oyster"))
+    for k in range(cfg.generated):
+        size = GENERATED_SIZES_M[k % len(GENERATED_SIZES_M)]
+        rng = np.random.default_rng(GENERATED_SEED + k)
+        sites.append((generate_site(rng, size_m=size, name=f"generated_{k:03d}"), True))
     seen: set[str] = set()
     for site, _ in sites:
         if site.name in seen:

@@ -129,11 +129,18 @@ class ReproduceConfig:
 
 
 def _git_commit() -> str:
-    try:
+    """HEAD's commit, with ``+dirty`` when tracked files differ from it (the models then come
+    from code that no commit holds)."""
+
+    def git(*args: str) -> str:
         return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+            ["git", *args], capture_output=True, text=True, check=True,
             cwd=Path(__file__).resolve().parent,
         ).stdout.strip()  # fmt: skip
+
+    try:
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+        return git("rev-parse", "HEAD") + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -152,6 +159,7 @@ def _copy_dataset(src: Path, dst: Path) -> None:
 
 def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     """The pipeline's stages for ``cfg`` (see the module docstring)."""
+    from uivnav.label.expert import ExpertConfig
     from uivnav.perception.dataset import DatasetConfig, make_dataset, write_ir
     from uivnav.perception.infer import Perception
     from uivnav.perception.train import TrainConfig as PerceptionTrain
@@ -243,6 +251,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         return {"summary": str(folder / "results" / "summary.json"), "headline": summary}
 
     sized = asdict(p)
+    expert = asdict(ExpertConfig())  # the labeller's settings: new ones relabel from scratch
     perc = {k: sized[k] for k in ("width", "height", "perception_preset", "perception_epochs")}
     return [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
@@ -254,7 +263,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
-              "frames": p.policy_frames, "seed": cfg.seed}, ("depth", "seg_oyster")),
+              "frames": p.policy_frames, "seed": cfg.seed, "expert": expert},
+              ("depth", "seg_oyster")),
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
               ("policy_data",)),
         Stage("dagger", dagger, {k: sized[k] for k in ("dagger_rounds", "dagger_profile",

@@ -28,9 +28,15 @@ command: turn by the class's angle each step for ``turn_steps`` steps, then stra
    every path is blocked the one blocked furthest away wins (within 0.5 m: the harder turn, to
    the side with fewer obstacle pixels) and the vehicle climbs.
 
-With no OOI in view (score below ``min_ooi_m2``) the expert flies straight (``search =
-"straight"``, the default) or sweeps in one direction (``"left"``/``"right"``: the hardest
-free turn), still avoiding obstacles.
+With no OOI in view (score below ``min_ooi_m2``) the expert searches as a diver would: it
+sweeps in one direction (``search = "left"``, the default, or ``"right"``: the hardest free
+turn, a circle of about 24 control steps) until OOI comes into view, still avoiding obstacles;
+``"straight"`` flies on instead. Sweeping keeps the vehicle near the reef it just left: on 12
+generated validation sites (never the benchmark scenarios) the straight expert left the site in
+every run, after 26 m on average; the sweeping one in 8 of 12, after 67 m, with a higher OOI
+fraction (0.53 vs 0.43). One fixed direction keeps the labels of similar empty frames
+consistent; it also means the labels are not mirror-symmetric, so policies trained on them use
+no flip augmentation (``uivnav.policy.train.TrainConfig.flip``).
 
 **Pitch** holds the survey altitude: the target pitch is ``atan((target − altitude) /
 (climb_steps · step_m))`` clipped to ±``max_pitch_deg``, +``max_pitch_deg`` when every path is
@@ -71,7 +77,7 @@ class ExpertConfig:
     clearance_m: float = 1.5
     min_ooi_m2: float = 0.5
     straight_margin: float = 0.1
-    search: str = "straight"
+    search: str = "left"
     max_pitch_deg: float = 20.0
     climb_steps: float = 3.0
     pixel_stride: int = 2

@@ -57,7 +57,7 @@ class TrainConfig:
     device: str = "cpu"
     seed: int = 0
     val_fraction: float = 0.25
-    flip: bool = True
+    flip: bool = False  # mirror frames + yaw labels; only for mirror-symmetric labellers
     bf16: bool = False
     resume: bool = False
     init: str | None = None
