@@ -129,8 +129,8 @@ class ReproduceConfig:
 
 
 def _git_commit() -> str:
-    """HEAD's commit, with ``+dirty`` when tracked files differ from it (the models then come
-    from code that no commit holds)."""
+    """HEAD's commit, with ``+dirty`` when tracked files other than the shipped models differ
+    from it (the models then come from code that no commit holds)."""
 
     def git(*args: str) -> str:
         return subprocess.run(
@@ -139,7 +139,8 @@ def _git_commit() -> str:
         ).stdout.strip()  # fmt: skip
 
     try:
-        dirty = git("status", "--porcelain", "--untracked-files=no")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ":(top)",
+                    ":(exclude)../models")  # fmt: skip
         return git("rev-parse", "HEAD") + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
