@@ -195,6 +195,13 @@ def _add_benchmark(sub) -> None:
         "not on the scenarios)",
     )
     p.add_argument(
+        "--tanks",
+        type=int,
+        default=0,
+        metavar="N",
+        help="add N generated walled test tanks (validation sites, like --generated)",
+    )
+    p.add_argument(
         "--methods",
         type=_parse_methods,
         help="comma-separated, e.g. bcd,bb (default: every available method)",
@@ -215,7 +222,7 @@ def _cmd_benchmark(args) -> int:
     from uivnav.evaluate.benchmark import BenchmarkConfig, run_benchmark
 
     cfg = BenchmarkConfig(
-        scenarios=args.scenario, worlds=args.world, generated=args.generated,
+        scenarios=args.scenario, worlds=args.world, generated=args.generated, tanks=args.tanks,
         methods=args.methods, seeds=args.seeds,
         budget_m=args.budget_m, out=args.out, workers=args.workers, models_dir=args.models_dir,
     )  # fmt: skip

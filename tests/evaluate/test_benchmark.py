@@ -179,5 +179,9 @@ def test_generated_validation_sites_are_fixed_and_only_added_when_asked():
     assert np.array_equal(again.classes, sites[0][0].classes)  # same site every time
     with_scenario = bench._resolve_sites(BenchmarkConfig(scenarios=["pool"], generated=1))
     assert [s.name for s, _ in with_scenario] == ["pool", "generated_000"]
+    tanks = bench._resolve_sites(BenchmarkConfig(tanks=1))
+    assert [(s.name, oyster) for s, oyster in tanks] == [("tank_000", False)]  # not headline
     with pytest.raises(UivnavError, match="generated"):
         BenchmarkConfig(generated=-1)
+    with pytest.raises(UivnavError, match="tanks"):
+        BenchmarkConfig(tanks=1.5)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, generate_site, scenario
+from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, generate_site, generate_tank, scenario
 from uivnav.sim.world import OBSTACLE, OOI
 
 
@@ -69,3 +69,21 @@ def test_generated_sites_have_reefs_gaps_and_valid_starts():
         assert site.relief.min() >= 0.0
     assert 0.05 < np.mean(shares) < 0.6
     assert np.std(shares) > 0.02
+
+
+def test_generated_tanks_are_walled_seeded_and_startable():
+    np.testing.assert_array_equal(
+        generate_tank(np.random.default_rng(3)).classes,
+        generate_tank(np.random.default_rng(3)).classes,
+    )
+    for seed in range(6):
+        tank = generate_tank(np.random.default_rng(seed))
+        edge = np.concatenate(
+            [tank.classes[0], tank.classes[-1], tank.classes[:, 0], tank.classes[:, -1]]
+        )
+        assert (edge == OBSTACLE).all()  # every way out of the site is a wall
+        assert tank.obstacle_height_m == tank.water_depth_m  # nothing flies over the walls
+        assert 12.0 <= tank.width_m <= 30.0 and 12.0 <= tank.height_m <= 30.0
+        assert tank.area_share(OOI) > 0.0
+        assert tank.class_at(tank.start.x_m, tank.start.y_m) != OBSTACLE
+        assert 1.5 <= tank.start.altitude_m < tank.water_depth_m

@@ -51,6 +51,7 @@ from uivnav.sim.world import OOI, SiteMap, load_site
 BUDGET_DIAGONALS = 2.0
 GENERATED_SEED = 90000  # generated validation site k is generate_site(default_rng(90000 + k))
 GENERATED_SIZES_M = ((60.0, 40.0), (40.0, 30.0))  # alternating: the scenarios' size, training's
+TANK_SEED = 95000  # generated validation tank k is generate_tank(default_rng(95000 + k))
 METRIC_COLUMNS = (
     "path_length_m",
     "ooi_distance_m",
@@ -211,11 +212,13 @@ class BenchmarkConfig:
     methods: every available one; ``budget_m`` None: :data:`BUDGET_DIAGONALS` × each site's
     diagonal. ``generated`` adds that many procedurally generated oyster sites
     (``generated_000``…, seeds from :data:`GENERATED_SEED`, never used for training): the sites
-    to validate and tune on, where the benchmark scenarios must not be."""
+    to validate and tune on, where the benchmark scenarios must not be; ``tanks`` likewise adds
+    generated walled test tanks (``tank_000``…, seeds from :data:`TANK_SEED`)."""
 
     scenarios: tuple[str, ...] | list[str] | None = None
     worlds: tuple[str, ...] | list[str] | None = None
     generated: int = 0
+    tanks: int = 0
     methods: tuple[str, ...] | list[str] | None = None
     seeds: int = 5
     budget_m: float | None = None
@@ -233,8 +236,10 @@ class BenchmarkConfig:
         for name in ("scenarios", "worlds", "methods"):
             value = getattr(self, name)
             object.__setattr__(self, name, tuple(value) if value else ())
-        if not isinstance(self.generated, int) or not 0 <= self.generated <= 1000:
-            raise UivnavError(f"generated must be an integer in 0..1000, got {self.generated!r}")
+        for name in ("generated", "tanks"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or not 0 <= value <= 1000:
+                raise UivnavError(f"{name} must be an integer in 0..1000, got {value!r}")
         if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
             raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")
         if self.budget_m is not None and not (math.isfinite(self.budget_m) and self.budget_m > 0):
@@ -260,6 +265,8 @@ class BenchmarkConfig:
             parts += ["--world", *self.worlds]
         if self.generated:
             parts += ["--generated", str(self.generated)]
+        if self.tanks:
+            parts += ["--tanks", str(self.tanks)]
         if self.methods:
             parts += ["--methods", ",".join(self.methods)]
         parts += ["--seeds", str(self.seeds)]
@@ -276,10 +283,16 @@ def default_budget_m(site: SiteMap) -> float:
 
 def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
     """The sites, each with whether it counts as an oyster site for the headline."""
-    from uivnav.sim.scenarios import OYSTER_SCENARIOS, SCENARIOS, generate_site, scenario
+    from uivnav.sim.scenarios import (
+        OYSTER_SCENARIOS,
+        SCENARIOS,
+        generate_site,
+        generate_tank,
+        scenario,
+    )
 
     sites = []
-    chosen = cfg.scenarios or cfg.worlds or cfg.generated
+    chosen = cfg.scenarios or cfg.worlds or cfg.generated or cfg.tanks
     for name in cfg.scenarios if chosen else tuple(SCENARIOS):
         sites.append((scenario(name), name in OYSTER_SCENARIOS))
     for path in cfg.worlds:
@@ -289,6 +302,9 @@ def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
         size = GENERATED_SIZES_M[k % len(GENERATED_SIZES_M)]
         rng = np.random.default_rng(GENERATED_SEED + k)
         sites.append((generate_site(rng, size_m=size, name=f"generated_{k:03d}"), True))
+    for k in range(cfg.tanks):
+        tank = generate_tank(np.random.default_rng(TANK_SEED + k), name=f"tank_{k:03d}")
+        sites.append((tank, False))  # not in the reef headline, as the pool is not
     seen: set[str] = set()
     for site, _ in sites:
         if site.name in seen:

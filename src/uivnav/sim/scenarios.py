@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -275,31 +275,7 @@ def generate_site(
     if w < 8 or h < 8:
         raise UivnavError(f"generated sites need at least 8 m × 8 m, got {w} × {h}")
     c = Canvas(w, h, resolution_m)
-    reef = np.zeros_like(c.ooi)
-    for _ in range(int(rng.integers(2, 7))):
-        kind = rng.choice(["blob", "strip", "arc", "cluster"])
-        cx, cy = rng.uniform(0.1 * w, 0.9 * w), rng.uniform(0.1 * h, 0.9 * h)
-        if kind == "blob":
-            reef |= c.ellipse(cx, cy, rng.uniform(2, 9), rng.uniform(2, 7), rng.uniform(0, math.pi))
-        elif kind == "strip":
-            pts = [(cx, cy)]
-            heading = rng.uniform(0, 2 * math.pi)
-            for _ in range(int(rng.integers(1, 4))):
-                heading += rng.normal(0, 0.8)
-                seg = rng.uniform(5, 18)
-                pts.append(
-                    (pts[-1][0] + seg * math.cos(heading), pts[-1][1] + seg * math.sin(heading))
-                )
-            reef |= c.polyline(pts, rng.uniform(1.5, 7.0))
-        elif kind == "arc":
-            start = rng.uniform(0, 360)
-            reef |= c.arc(
-                cx, cy, rng.uniform(5, 12), rng.uniform(2, 6), start, start + rng.uniform(90, 300)
-            )
-        else:
-            for _ in range(int(rng.integers(3, 9))):
-                reef |= c.disc(cx + rng.normal(0, 4), cy + rng.normal(0, 4), rng.uniform(0.8, 2.5))
-    c.ooi = c.roughen(reef, rng, rng.uniform(0.3, 1.2))
+    c.ooi = c.roughen(_random_reef(c, rng, w, h), rng, rng.uniform(0.3, 1.2))
     for _ in range(int(rng.integers(0, 5))):
         ox, oy = rng.uniform(0, w), rng.uniform(0, h)
         if rng.random() < 0.7:
@@ -318,6 +294,82 @@ def generate_site(
         water_depth_m=max(water, float(relief.max()) + 7.0),
         relief=relief,
     )
+
+
+def generate_tank(
+    rng: np.random.Generator,
+    ooi: str = "oyster",
+    resolution_m: float = 0.1,
+    name: str | None = None,
+) -> SiteMap:
+    """A random walled test tank, the kind of place a vehicle is first flown (the paper's pool):
+    round (60%) or rectangular, 12–30 m across, its walls and a few bucket-sized obstacles
+    reaching the surface of 4–10 m of water, a bed of OOI patches and strips (a reef drawn at
+    tank scale) on its floor. The site is the tank's bounding box: every way out is a wall."""
+    round_tank = rng.random() < 0.6
+    w = float(rng.uniform(12.0, 30.0))
+    h = w if round_tank else float(rng.uniform(12.0, 30.0))
+    c = Canvas(w, h, resolution_m)
+    wall = 0.1
+    if round_tank:
+        inside = c.disc(w / 2.0, h / 2.0, w / 2.0 - wall)
+    else:
+        inside = c.rect(wall, wall, w - wall, h - wall)
+    reef = _random_reef(c, rng, w, h, scale=min(w, h) / 40.0)
+    c.ooi = c.roughen(reef, rng, rng.uniform(0.05, 0.3)) & inside
+    c.obstacle |= ~inside
+    for _ in range(int(rng.integers(0, 4))):
+        ox, oy = rng.uniform(0.2 * w, 0.8 * w), rng.uniform(0.2 * h, 0.8 * h)
+        c.obstacle |= c.disc(ox, oy, rng.uniform(0.15, 0.5))
+    relief = _relief(rng, c.ooi.shape, resolution_m, rng.uniform(0.0, 0.15))
+    start = replace(_free_start(c, rng, w, h), altitude_m=float(rng.uniform(1.5, 5.0)))
+    depth = max(float(rng.uniform(4.0, 10.0)), start.altitude_m + float(relief.max()) + 1.5)
+    return c.site(
+        name or f"tank_{int(rng.integers(1 << 30)):09d}",
+        ooi,
+        start,
+        obstacle_height_m=depth,  # walls reach the surface: nothing flies over them
+        water_depth_m=depth,
+        relief=relief,
+    )
+
+
+def _random_reef(
+    c: Canvas, rng: np.random.Generator, w: float, h: float, scale: float = 1.0
+) -> np.ndarray:
+    """2–6 OOI shapes (blobs, strips, arcs, clusters of discs), their sizes times ``scale``."""
+    reef = np.zeros_like(c.ooi)
+    for _ in range(int(rng.integers(2, 7))):
+        kind = rng.choice(["blob", "strip", "arc", "cluster"])
+        cx, cy = rng.uniform(0.1 * w, 0.9 * w), rng.uniform(0.1 * h, 0.9 * h)
+        if kind == "blob":
+            reef |= c.ellipse(
+                cx, cy, rng.uniform(2, 9) * scale, rng.uniform(2, 7) * scale,
+                rng.uniform(0, math.pi),
+            )  # fmt: skip
+        elif kind == "strip":
+            pts = [(cx, cy)]
+            heading = rng.uniform(0, 2 * math.pi)
+            for _ in range(int(rng.integers(1, 4))):
+                heading += rng.normal(0, 0.8)
+                seg = rng.uniform(5, 18) * scale
+                pts.append(
+                    (pts[-1][0] + seg * math.cos(heading), pts[-1][1] + seg * math.sin(heading))
+                )
+            reef |= c.polyline(pts, rng.uniform(1.5, 7.0) * scale)
+        elif kind == "arc":
+            start = rng.uniform(0, 360)
+            reef |= c.arc(
+                cx, cy, rng.uniform(5, 12) * scale, rng.uniform(2, 6) * scale, start,
+                start + rng.uniform(90, 300),
+            )  # fmt: skip
+        else:
+            for _ in range(int(rng.integers(3, 9))):
+                reef |= c.disc(
+                    cx + rng.normal(0, 4) * scale, cy + rng.normal(0, 4) * scale,
+                    rng.uniform(0.8, 2.5) * scale,
+                )  # fmt: skip
+    return reef
 
 
 def _free_start(c: Canvas, rng: np.random.Generator, w: float, h: float) -> StartPose:
