@@ -5,9 +5,66 @@ from __future__ import annotations
 
 from pathlib import Path
 
+# The project's targets for UIVNav's OOI fraction (the paper's average is 1.36× BCD).
+TARGETS = {"oyster": {"bcd": 1.5, "bb": 2.0}, "rock": {"bcd": 1.36}}
+
 
 def _pct(value: float | None) -> str:
     return "–" if value is None else f"{value:.2f}×"
+
+
+def _uivnav_section(summary: dict) -> list[str]:
+    """Per site: uivnav's OOI fraction against BCD's and BB's with the targets met or not, its
+    collisions and site exits, and what perception (vs uivnav-gt-ir) and imitation (vs expert)
+    cost. Targets apply to the headline's oyster sites and to rock sites."""
+    rows = []
+    headline_sites = set(next(iter(summary.get("headline", {}).values()), {}).get("sites", []))
+    for name, site in summary["sites"].items():
+        methods = site["methods"]
+        if "uivnav" not in methods:
+            continue
+        ours = methods["uivnav"]
+        if name in headline_sites:
+            kind = "oyster"
+        else:
+            kind = "rock" if site["ooi"] == "rock" else ""  # the pool, tanks: no target
+        cells = []
+        for base in ("bcd", "bb"):
+            if base not in methods or not methods[base]["ooi_fraction"] > 0:
+                cells.append("–")
+                continue
+            theirs = methods[base]["ooi_fraction"]
+            ratio = ours["ooi_fraction"] / theirs
+            target = TARGETS.get(kind, {}).get(base)
+            mark = "" if target is None else f" {'✓' if ratio >= target else '✗'} (≥ {target:g}×)"
+            if target is not None and target * theirs > 1.0:
+                mark += f", unreachable: {target:g} × {theirs:.3f} > 1"  # a fraction is ≤ 1
+            cells.append(f"{ratio:.2f}×{mark}")
+        crashed = round(ours["collisions"] * ours["runs"])
+        collisions = f"{crashed}/{ours['runs']}" + (" ✗" if kind and crashed else "")
+        gaps = [
+            f"{methods[other]['ooi_fraction']:.3f}" if other in methods else "–"
+            for other in ("uivnav-gt-ir", "expert")
+        ]
+        rows.append(
+            f"| {name} | {ours['ooi_fraction']:.3f} | {' | '.join(cells)} | {collisions} | "
+            f"{round(ours['out_of_site'] * ours['runs'])}/{ours['runs']} | {' | '.join(gaps)} |"
+        )
+    if not rows:
+        return []
+    return [
+        "## UIVNav per site, against the targets",
+        "",
+        "uivnav's OOI fraction divided by BCD's and BB's (targets on the oyster sites of the "
+        "headline: ≥ 1.5× BCD, ≥ 2× BB; rock sites: ≥ 1.36× BCD; zero collisions on both); "
+        "uivnav-gt-ir (ground-truth IR) and expert beside it show what perception errors cost "
+        "and what imitation loses.",
+        "",
+        "| site | uivnav | ÷ BCD | ÷ BB | collisions | left site | uivnav-gt-ir | expert |",
+        "|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def write_report(path: Path, summary: dict, order: list[str], figures: list[str], cfg) -> None:
@@ -57,6 +114,7 @@ def write_report(path: Path, summary: dict, order: list[str], figures: list[str]
             f"*{PAPER['path_length_vs_bcd']:.2f}× (−70%)* |",
             "",
         ]
+    lines += _uivnav_section(summary)
     lines += ["## Per site", ""]
     figure_of = {f.removeprefix("trajectories_").removesuffix(".png"): f for f in figures}
     for name, site in summary["sites"].items():
