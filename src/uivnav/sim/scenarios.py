@@ -8,7 +8,8 @@ sand gap; ``branching_corridor`` a corridor with wide and narrow branches on opp
 bed of oyster shells (40×20 ft, strokes 1–2 ft wide) and two buckets.
 
 Presets are fixed (no randomness); they are benchmark scenarios only and never training data.
-Training sites come from :func:`generate_site`.
+Training and validation sites come from :func:`generate_site` (reefs) and
+:func:`generate_tank` (walled test tanks), with different seeds.
 """
 
 from __future__ import annotations
