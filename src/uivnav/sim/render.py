@@ -300,7 +300,11 @@ def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
 
 # --- the compiled kernel ---------------------------------------------------------------------
 # Grids are padded by one cell on every side (index = cell + 1) so bilinear lookups need no
-# clamping; textures are uint8 RGBA (albedo · 255, shading · 255 / SHADE_SCALE).
+# clamping; textures are uint8 RGBA (albedo · 255, shading · 255 / SHADE_SCALE). On the site the
+# kernel reads one CELL_DTYPE grid: a cell's height and its RGBA share 8 bytes, so the texture
+# lookup at a hit finds in cache the lines that the march and the refinement just read there
+# (separate height and texture grids cost a cache miss per hit pixel).
+CELL_DTYPE = np.dtype([("h", np.float32), ("rgba", np.uint8, (4,))])
 
 # params: scalar inputs of the kernel, in this order
 P_FINE, P_RES, P_OBST_H, P_MAX_H, P_OUT_MAX, P_RANGE, P_STEP, P_SIGMA, P_LUT_Z0, P_STRIDE = range(
@@ -314,7 +318,7 @@ _U64_16 = np.uint64(0xFFFF)
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
+def _surface(x, y, cells, classes, relief, tile_h, inv_f, inv_res, obst_h):
     """Height of the rendered surface at (x, y) and the class of its site cell (0 off-site)."""
     rows, cols = classes.shape
     u = x * inv_f + 0.5  # padded index space: cell centre i sits at u = i + 1
@@ -326,8 +330,8 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
     ci = int(math.floor(x * inv_res))
     cj = int(math.floor(y * inv_res))
     if 0 <= ci < cols and 0 <= cj < rows:
-        h = (height[j0, i0] * (1 - fu) + height[j0, i0 + 1] * fu) * (1 - fv) + (
-            height[j0 + 1, i0] * (1 - fu) + height[j0 + 1, i0 + 1] * fu
+        h = (cells[j0, i0].h * (1 - fu) + cells[j0, i0 + 1].h * fu) * (1 - fv) + (
+            cells[j0 + 1, i0].h * (1 - fu) + cells[j0 + 1, i0 + 1].h * fu
         ) * fv
         c = classes[cj, ci]
         if c == OBSTACLE:
@@ -342,7 +346,7 @@ def _surface(x, y, height, classes, relief, tile_h, inv_f, inv_res, obst_h):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
+def _texel(x, y, cells, tile_tex, inv_f, width_m, height_m, out):
     """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,)."""
     u = x * inv_f + 0.5
     v = y * inv_f + 0.5
@@ -350,22 +354,26 @@ def _texel(x, y, tex, tile_tex, inv_f, width_m, height_m, out):
     j0 = int(math.floor(v))
     fu = u - i0
     fv = v - j0
-    if 0.0 <= x < width_m and 0.0 <= y < height_m:
-        src = tex
-        ia, ib, ja, jb = i0, i0 + 1, j0, j0 + 1
-    else:
-        src = tile_tex
-        p = tile_tex.shape[0]
-        ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
     w00, w01 = (1 - fu) * (1 - fv), fu * (1 - fv)
     w10, w11 = (1 - fu) * fv, fu * fv
-    for k in range(4):
-        out[k] = (
-            w00 * np.float32(src[ja, ia, k])
-            + w01 * np.float32(src[ja, ib, k])
-            + w10 * np.float32(src[jb, ia, k])
-            + w11 * np.float32(src[jb, ib, k])
-        ) * (1.0 / 255.0)
+    if 0.0 <= x < width_m and 0.0 <= y < height_m:
+        for k in range(4):
+            out[k] = (
+                w00 * np.float32(cells[j0, i0].rgba[k])
+                + w01 * np.float32(cells[j0, i0 + 1].rgba[k])
+                + w10 * np.float32(cells[j0 + 1, i0].rgba[k])
+                + w11 * np.float32(cells[j0 + 1, i0 + 1].rgba[k])
+            ) * (1.0 / 255.0)
+    else:
+        p = tile_tex.shape[0]
+        ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
+        for k in range(4):
+            out[k] = (
+                w00 * np.float32(tile_tex[ja, ia, k])
+                + w01 * np.float32(tile_tex[ja, ib, k])
+                + w10 * np.float32(tile_tex[jb, ia, k])
+                + w11 * np.float32(tile_tex[jb, ib, k])
+            ) * (1.0 / 255.0)
     out[3] *= SHADE_SCALE
 
 
@@ -409,7 +417,7 @@ def _encode(val, gain, noise_sigma, seed, idx):
 
 @njit(cache=True, fastmath=True)
 def _render_row(
-    r, rays, rot, origin, height, tex, classes, relief, tile_h, tile_tex, levels, level_dims,
+    r, rays, rot, origin, cells, classes, relief, tile_h, tile_tex, levels, level_dims,
     level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     """Render image row ``r`` into ``rgb``, ``depth`` and ``seg``."""
@@ -422,9 +430,10 @@ def _render_row(
     n_levels = level_cells.shape[0]
     inv_f, inv_res, inv_lut = 1.0 / f, 1.0 / res, 1.0 / LUT_STEP_M
     n_lut_r, n_lut_z = lut_range.shape[0] - 1, lut_z.shape[0] - 1
-    inv_bm = np.empty(n_levels)
+    inv_bm, bm_m = np.empty(n_levels), np.empty(n_levels)  # per level: 1 / block size, size (m)
     for k in range(n_levels):
         inv_bm[k] = inv_f / level_cells[k]
+        bm_m[k] = level_cells[k] * f
     ox, oy, oz = origin[0], origin[1], origin[2]
     flat = AMBIENT + (1 - AMBIENT) * sun[2]
     fade_len = FADE_FRACTION * max_range
@@ -440,6 +449,7 @@ def _render_row(
         inv_dx = 1.0 / dx if abs(dx) > 1e-12 else 1e30  # (1e30: never crosses)
         inv_dy = 1.0 / dy if abs(dy) > 1e-12 else 1e30
         inv_ndz = -1.0 / dz if dz < -1e-12 else 1e30  # 1 / (descent rate); huge if not descending
+        ahead_x, ahead_y = int(dx > 0.0), int(dy > 0.0)  # block side the ray leaves through
         # --- march; s is the z-depth (camera-frame rays have z = 1). Invariant: the ray is
         # above the surface on [0, s_lo]; f_lo = height above it at s_lo (< 0: not known).
         s = 0.0
@@ -468,15 +478,18 @@ def _render_row(
                     continue
                 step = min(OUTSIDE_STEP * ds_fine, t_in + 1e-6)
             elif lvl >= 0:
-                # max-mipmap traversal: skip whole blocks the ray passes above
-                ib = inv_bm[lvl]
-                bi = min(int(px * ib), level_dims[lvl, 1] - 1)
-                bj = min(int(py * ib), level_dims[lvl, 0] - 1)
-                m = levels[lvl, bj, bi]
+                # max-mipmap traversal: skip whole blocks the ray passes above. The hot loads
+                # here and in the fine step index with uint64 (all indices are >= 0 there):
+                # numba then leaves out its negative-index wrap-around (shorter address math)
+                lv = np.uint64(lvl)
+                ib = inv_bm[lv]
+                bi = min(int(px * ib), level_dims[lv, 1] - 1)
+                bj = min(int(py * ib), level_dims[lv, 0] - 1)
+                m = levels[lv, np.uint64(bj), np.uint64(bi)]
                 if pz > m:
-                    bm = level_cells[lvl] * f
-                    tx = ((bi + (dx > 0.0)) * bm - px) * inv_dx if inv_dx < 1e29 else 1e30
-                    ty = ((bj + (dy > 0.0)) * bm - py) * inv_dy if inv_dy < 1e29 else 1e30
+                    bm = bm_m[lv]
+                    tx = ((bi + ahead_x) * bm - px) * inv_dx if inv_dx < 1e29 else 1e30
+                    ty = ((bj + ahead_y) * bm - py) * inv_dy if inv_dy < 1e29 else 1e30
                     t_exit = min(tx, ty)
                     t_down = (pz - m) * inv_ndz
                     s_lo, f_lo = s, -1.0
@@ -484,16 +497,37 @@ def _render_row(
                         s += t_exit + 1e-6
                         # climb only into a parent block not yet tried (parents hold 4 × 4)
                         if tx <= ty:
-                            climb = (bi >> 2) != ((bi + (1 if dx > 0.0 else -1)) >> 2)
+                            climb = (bi >> 2) != ((bi + 2 * ahead_x - 1) >> 2)
                         else:
-                            climb = (bj >> 2) != ((bj + (1 if dy > 0.0 else -1)) >> 2)
+                            climb = (bj >> 2) != ((bj + 2 * ahead_y - 1) >> 2)
                         if climb and lvl < n_levels - 1:
                             lvl += 1
                         continue
                     s += t_down
                 lvl -= 1
                 continue
-            h, cls = _surface(px, py, height, classes, relief, tile_h, inv_f, inv_res, obst_h)
+            # the surface on the site, written out rather than a _surface call: this is the
+            # hottest lookup, and each call of an inlined array-taking helper costs atomic
+            # reference-count updates of its arrays (same arithmetic as _surface)
+            ci = int(math.floor(px * inv_res))
+            cj = int(math.floor(py * inv_res))
+            if 0 <= ci < cols and 0 <= cj < rows:
+                u = px * inv_f + 0.5
+                v = py * inv_f + 0.5
+                i0 = int(math.floor(u))
+                j0 = int(math.floor(v))
+                fu = u - i0
+                fv = v - j0
+                j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
+                i0u, i1u = np.uint64(i0), np.uint64(i0 + 1)
+                h = (cells[j0u, i0u].h * (1 - fu) + cells[j0u, i1u].h * fu) * (1 - fv) + (
+                    cells[j1u, i0u].h * (1 - fu) + cells[j1u, i1u].h * fu
+                ) * fv
+                cls = classes[np.uint64(cj), np.uint64(ci)]
+                if cls == OBSTACLE:
+                    h += obst_h
+            else:
+                h, cls = _surface(px, py, cells, classes, relief, tile_h, inv_f, inv_res, obst_h)
             above = pz - h
             if above <= 0.0:
                 hit = True
@@ -509,7 +543,7 @@ def _render_row(
         if hit:
             if f_lo < 0.0:
                 h, c_lo = _surface(
-                    ox + lo * dx, oy + lo * dy, height, classes, relief, tile_h, inv_f, inv_res,
+                    ox + lo * dx, oy + lo * dy, cells, classes, relief, tile_h, inv_f, inv_res,
                     obst_h,
                 )  # fmt: skip
                 f_lo = max(oz + lo * dz - h, 1e-9)
@@ -518,7 +552,7 @@ def _render_row(
             while k < n_bisect:
                 mid = 0.5 * (lo + hi)
                 h, cls = _surface(
-                    ox + mid * dx, oy + mid * dy, height, classes, relief, tile_h, inv_f,
+                    ox + mid * dx, oy + mid * dy, cells, classes, relief, tile_h, inv_f,
                     inv_res, obst_h,
                 )  # fmt: skip
                 above = oz + mid * dz - h
@@ -559,7 +593,7 @@ def _render_row(
         pz = oz + s_hit * dz
         s_tex = hi if wall else s_hit  # walls: sample the obstacle cell, not its neighbour
         px, py = ox + s_tex * dx, oy + s_tex * dy
-        _texel(px, py, tex, tile_tex, inv_f, width_m, height_m, texel)
+        _texel(px, py, cells, tile_tex, inv_f, width_m, height_m, texel)
         shade = texel[3]
         if wall:
             xl, yl = ox + lo * dx, oy + lo * dy
@@ -570,7 +604,7 @@ def _render_row(
             else:
                 ny = 1.0 if yl > py else -1.0
             lam = max(0.0, nx * sun[0] + ny * sun[1])
-            h_top, _ = _surface(px, py, height, classes, relief, tile_h, inv_f, inv_res, obst_h)
+            h_top, _ = _surface(px, py, cells, classes, relief, tile_h, inv_f, inv_res, obst_h)
             above_base = pz - (h_top - obst_h)
             fouling = 0.55 + 0.45 * min(1.0, max(0.0, above_base / 1.5))  # darker near the bed
             if (above_base % WALL_SEAM_M) < 0.06:  # plate seams: the walls look man-made
@@ -588,7 +622,7 @@ def _render_row(
 
 @njit(parallel=True, cache=True, fastmath=True)
 def _render_kernel(
-    rays, rot, origin, height, tex, classes, relief, tile_h, tile_tex, levels, level_dims,
+    rays, rot, origin, cells, classes, relief, tile_h, tile_tex, levels, level_dims,
     level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     n = rays.shape[0]
@@ -596,7 +630,7 @@ def _render_kernel(
     for i in prange(n):
         # rows are visited in a strided order so every thread gets sky, seabed and near rows
         _render_row(
-            (i * stride) % n, rays, rot, origin, height, tex, classes, relief, tile_h,
+            (i * stride) % n, rays, rot, origin, cells, classes, relief, tile_h,
             tile_tex, levels, level_dims, level_cells, params, sun, b_inf, lut_range, lut_z,
             noise_seed, gain, rgb, depth, seg,
         )  # fmt: skip
@@ -645,6 +679,9 @@ class Renderer:
         self.fine_step = float(fine_step)
         self.scene = build_scene(site, self.seed)
         self._rays = np.ascontiguousarray(self.camera.pixel_rays(), np.float32)
+        self._cells = np.empty(self.scene.height.shape, CELL_DTYPE)  # the kernel's layout
+        self._cells["h"] = self.scene.height
+        self._cells["rgba"] = self.scene.tex
         self._level_cells = np.array(LEVEL_CELLS, np.int64)
         self._sun = SUN.astype(np.float64)
         h = self.camera.height
@@ -700,7 +737,7 @@ class Renderer:
         seg = np.empty((cam.height, cam.width), np.uint8)
         with parallel_chunksize(ROW_CHUNK):  # threads take rows as they free up
             _render_kernel(
-                self._rays, rot, np.array([pose.x, pose.y, pose.z]), sc.height, sc.tex,
+                self._rays, rot, np.array([pose.x, pose.y, pose.z]), self._cells,
                 sc.classes, sc.relief, sc.tile_height, sc.tile_tex, sc.levels, sc.level_dims,
                 self._level_cells, params, self._sun, self._b_inf, self._lut_range, self._lut_z,
                 seed, gain, rgb, depth, seg,
