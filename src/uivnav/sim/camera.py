@@ -65,12 +65,13 @@ class CameraConfig:
 def camera_to_world(heading: float, pitch: float, tilt_down_deg: float) -> np.ndarray:
     """Rotation (3×3) taking camera-frame vectors (x right, y down, z forward) to world ENU.
 
-    The optical axis points along the heading, pitched up by ``pitch - tilt`` radians.
+    The optical axis points along the heading, pitched up by ``pitch - tilt`` radians. The
+    columns are right, down = forward × right (right-handed camera) and forward, written out
+    in scalars: the renderer calls this every frame, and ``np.cross``/``np.stack`` cost ~25 µs
+    (the products are the ones ``np.cross`` forms, so the values are the same).
     """
     elev = pitch - math.radians(tilt_down_deg)
     ch, sh = math.cos(heading), math.sin(heading)
     ce, se = math.cos(elev), math.sin(elev)
-    forward = np.array([ce * ch, ce * sh, se])
-    right = np.array([sh, -ch, 0.0])
-    down = np.cross(forward, right)  # forward × right points down for a right-handed camera
-    return np.stack([right, down, forward], axis=1)
+    fx, fy = ce * ch, ce * sh  # forward = (fx, fy, se), right = (sh, -ch, 0)
+    return np.array([[sh, se * ch, fx], [-ch, se * sh, fy], [0.0, -fx * ch - fy * sh, se]])

@@ -81,8 +81,9 @@ class Scene:
     relief: np.ndarray  # (rows, cols) float32, south-up
     tile_height: np.ndarray  # (P, P) float32 periodic sand ripples (for off-site seabed)
     tile_tex: np.ndarray  # (P, P, 4) uint8
-    levels: np.ndarray  # (L, Hb, Wb) float32 block maxima (obstacles and a 1-cell border in)
-    level_dims: np.ndarray  # (L, 2) int64 rows, cols of each level
+    levels: np.ndarray  # (L, Hb+1, Wb+1) float32 block maxima (obstacles and a 1-cell border
+    # in); level n fills [n, :rows_n, :cols_n], the rest is 1e3 (a ray at the site's far edge may
+    # index one block past a level's last: it then descends instead of needing a clamp)
     max_height: float
     outside_max: float  # off-site sand never rises above this
     min_height: float
@@ -263,14 +264,13 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
     envelope = height + ENVELOPE_MARGIN_M
     envelope[obst] += site.obstacle_height_m
     envelope = ndimage.maximum_filter(envelope, size=3, mode="nearest")
-    levels, dims = [], []
+    levels = []
     for b in LEVEL_CELLS:
         nb_j, nb_i = -(-hf // b), -(-wf // b)
         padded = np.full((nb_j * b, nb_i * b), -1e3, np.float32)
         padded[:hf, :wf] = envelope
         levels.append(padded.reshape(nb_j, b, nb_i, b).max(axis=(1, 3)))
-        dims.append((nb_j, nb_i))
-    stack = np.full((len(levels), dims[0][0], dims[0][1]), 1e3, np.float32)
+    stack = np.full((len(levels), levels[0].shape[0] + 1, levels[0].shape[1] + 1), 1e3, np.float32)
     for n, lv in enumerate(levels):
         stack[n, : lv.shape[0], : lv.shape[1]] = lv
     edge = np.concatenate([relief[0], relief[-1], relief[:, 0], relief[:, -1]])
@@ -285,7 +285,6 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
         tile_height=np.ascontiguousarray(tile_h),
         tile_tex=_rgba8(tile_t[..., :3], tile_t[..., 3]),
         levels=stack,
-        level_dims=np.array(dims, np.int64),
         max_height=float(envelope.max()),
         outside_max=float(edge.max() + np.abs(tile_h).max() + ENVELOPE_MARGIN_M),
         min_height=float(min(height.min(), relief.min() - np.abs(tile_h).max())),
@@ -305,6 +304,7 @@ def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
 # lookup at a hit finds in cache the lines that the march and the refinement just read there
 # (separate height and texture grids cost a cache miss per hit pixel).
 CELL_DTYPE = np.dtype([("h", np.float32), ("rgba", np.uint8, (4,))])
+RGBA_BYTE = CELL_DTYPE.fields["rgba"][1]  # offset of the RGBA bytes in a cell
 
 # params: scalar inputs of the kernel, in this order
 P_FINE, P_RES, P_OBST_H, P_MAX_H, P_OUT_MAX, P_RANGE, P_STEP, P_SIGMA, P_LUT_Z0, P_STRIDE = range(
@@ -314,7 +314,11 @@ P_FINE, P_RES, P_OBST_H, P_MAX_H, P_OUT_MAX, P_RANGE, P_STEP, P_SIGMA, P_LUT_Z0,
 _U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _U64_M1 = np.uint64(0xBF58476D1CE4E5B9)
 _U64_M2 = np.uint64(0x94D049BB133111EB)
-_U64_16 = np.uint64(0xFFFF)
+_U64_FIVE_BITS = np.uint64(sum(0x1F << (10 * k) for k in range(6)))  # 5-bit fields at 0, 10, …
+_U64_7 = np.uint64(0x7F)
+NOISE_BITS = 20  # hash bits per channel: four 5-bit uniforms
+NOISE_MEAN = 62.0  # mean of the sum of four uniforms on 0..31 …
+NOISE_INV_STD = 1.0 / math.sqrt(4 * (32**2 - 1) / 12.0)  # … and 1 / its standard deviation
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -346,8 +350,11 @@ def _surface(x, y, cells, classes, relief, tile_h, inv_f, inv_res, obst_h):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _texel(x, y, cells, tile_tex, inv_f, width_m, height_m, out):
-    """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,)."""
+def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m, out):
+    """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,).
+
+    On the site it reads the cells as plain bytes (``cell_bytes``, the (rows, cols, 8) uint8
+    view of the CELL_DTYPE grid): ~1.5 % faster per frame than the record field ``.rgba``."""
     u = x * inv_f + 0.5
     v = y * inv_f + 0.5
     i0 = int(math.floor(u))
@@ -357,12 +364,15 @@ def _texel(x, y, cells, tile_tex, inv_f, width_m, height_m, out):
     w00, w01 = (1 - fu) * (1 - fv), fu * (1 - fv)
     w10, w11 = (1 - fu) * fv, fu * fv
     if 0.0 <= x < width_m and 0.0 <= y < height_m:
+        j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
+        i0u, i1u = np.uint64(i0), np.uint64(i0 + 1)
         for k in range(4):
+            b = np.uint64(RGBA_BYTE + k)
             out[k] = (
-                w00 * np.float32(cells[j0, i0].rgba[k])
-                + w01 * np.float32(cells[j0, i0 + 1].rgba[k])
-                + w10 * np.float32(cells[j0 + 1, i0].rgba[k])
-                + w11 * np.float32(cells[j0 + 1, i0 + 1].rgba[k])
+                w00 * np.float32(cell_bytes[j0u, i0u, b])
+                + w01 * np.float32(cell_bytes[j0u, i1u, b])
+                + w10 * np.float32(cell_bytes[j1u, i0u, b])
+                + w11 * np.float32(cell_bytes[j1u, i1u, b])
             ) * (1.0 / 255.0)
     else:
         p = tile_tex.shape[0]
@@ -397,27 +407,36 @@ def _enter_rect(px, py, dx, dy, width_m, height_m):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _encode(val, gain, noise_sigma, seed, idx):
-    """Linear value → gamma-2 uint8 with gain and (if sigma > 0) hash-seeded Gaussian noise."""
+def _noise_sums(seed, idx):
+    """Noise draws of pixel ``idx``: channel k's sum of four uniforms (0..31 each) is in bits
+    20k..20k+6 of the result.
+
+    One splitmix64 hash a pixel gives all three channels (its bits 20k..20k+19, four 5-bit
+    fields a channel), summed in place in 10-bit slots (six shift/mask/adds for all three
+    sums): a hash per channel and 16-bit fields cost ~2 % of the frame time more.
+    """
+    z = seed + np.uint64(idx) * _U64_GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _U64_M1
+    z = (z ^ (z >> np.uint64(27))) * _U64_M2
+    z = z ^ (z >> np.uint64(31))
+    pairs = (z & _U64_FIVE_BITS) + ((z >> np.uint64(5)) & _U64_FIVE_BITS)
+    return pairs + (pairs >> np.uint64(10))
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _encode(val, gain, noise_sigma, sums, k):
+    """Linear value → gamma-2 uint8 with gain and (if sigma > 0) the Gaussian-like noise of
+    channel ``k`` from :func:`_noise_sums` (Irwin–Hall(4), scaled to zero mean, unit variance)."""
     v = math.sqrt(max(val * gain, 0.0))
     if noise_sigma > 0.0:
-        z = seed + np.uint64(idx) * _U64_GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _U64_M1
-        z = (z ^ (z >> np.uint64(27))) * _U64_M2
-        z = z ^ (z >> np.uint64(31))
-        u = (
-            float(z & _U64_16)
-            + float((z >> np.uint64(16)) & _U64_16)
-            + float((z >> np.uint64(32)) & _U64_16)
-            + float(z >> np.uint64(48))
-        ) / 65536.0
-        v += noise_sigma * (u - 2.0) * 1.7320508  # Irwin–Hall(4), scaled to unit variance
+        u = float((sums >> np.uint64(NOISE_BITS * k)) & _U64_7)
+        v += noise_sigma * (u - NOISE_MEAN) * NOISE_INV_STD
     return np.uint8(min(max(v * 255.0 + 0.5, 0.0), 255.0))
 
 
 @njit(cache=True, fastmath=True)
 def _render_row(
-    r, rays, rot, origin, cells, classes, relief, tile_h, tile_tex, levels, level_dims,
+    r, rays, rot, origin, cells, cell_bytes, classes, relief, tile_h, tile_tex, levels,
     level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     """Render image row ``r`` into ``rgb``, ``depth`` and ``seg``."""
@@ -466,7 +485,8 @@ def _render_row(
             if dz >= 0.0 and pz > max_height:
                 break
             step = ds_fine
-            if not (0.0 <= px < width_m and 0.0 <= py < height_m):
+            on_site = 0.0 <= px < width_m and 0.0 <= py < height_m
+            if not on_site:
                 # off the site: sand no higher than outside_max until the ray enters the site
                 t_in = _enter_rect(px, py, dx, dy, width_m, height_m)
                 if pz > outside_max:
@@ -483,8 +503,8 @@ def _render_row(
                 # numba then leaves out its negative-index wrap-around (shorter address math)
                 lv = np.uint64(lvl)
                 ib = inv_bm[lv]
-                bi = min(int(px * ib), level_dims[lv, 1] - 1)
-                bj = min(int(py * ib), level_dims[lv, 0] - 1)
+                bi = int(px * ib)  # on the site: at most one past the level's last block
+                bj = int(py * ib)
                 m = levels[lv, np.uint64(bj), np.uint64(bi)]
                 if pz > m:
                     bm = bm_m[lv]
@@ -508,14 +528,15 @@ def _render_row(
                 continue
             # the surface on the site, written out rather than a _surface call: this is the
             # hottest lookup, and each call of an inlined array-taking helper costs atomic
-            # reference-count updates of its arrays (same arithmetic as _surface)
-            ci = int(math.floor(px * inv_res))
-            cj = int(math.floor(py * inv_res))
-            if 0 <= ci < cols and 0 <= cj < rows:
+            # reference-count updates of its arrays. Same arithmetic as _surface, but px, py
+            # >= 0 here, so int() is floor (cheaper); min() catches rounding at the far edge
+            if on_site:
+                ci = min(int(px * inv_res), cols - 1)
+                cj = min(int(py * inv_res), rows - 1)
                 u = px * inv_f + 0.5
                 v = py * inv_f + 0.5
-                i0 = int(math.floor(u))
-                j0 = int(math.floor(v))
+                i0 = int(u)
+                j0 = int(v)
                 fu = u - i0
                 fv = v - j0
                 j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
@@ -579,21 +600,19 @@ def _render_row(
                 s_hit = lo + (hi - lo) * f_lo / (f_lo - f_hi)
             if s_hit > max_range:
                 hit = False
-        pix = (r * img_w + c) * 3
+        sums = _noise_sums(noise_seed, r * img_w + c) if noise_sigma > 0.0 else np.uint64(0)
         if not hit:
             depth[r, c] = max_range
             seg[r, c] = SAND
             for k in range(3):
-                rgb[r, c, k] = _encode(
-                    b_inf[k] * bg_gain, gain[k], noise_sigma, noise_seed, pix + k
-                )
+                rgb[r, c, k] = _encode(b_inf[k] * bg_gain, gain[k], noise_sigma, sums, k)
             continue
         depth[r, c] = s_hit
         seg[r, c] = c_hi
         pz = oz + s_hit * dz
         s_tex = hi if wall else s_hit  # walls: sample the obstacle cell, not its neighbour
         px, py = ox + s_tex * dx, oy + s_tex * dy
-        _texel(px, py, cells, tile_tex, inv_f, width_m, height_m, texel)
+        _texel(px, py, cell_bytes, tile_tex, inv_f, width_m, height_m, texel)
         shade = texel[3]
         if wall:
             xl, yl = ox + lo * dx, oy + lo * dy
@@ -617,12 +636,12 @@ def _render_row(
         for k in range(3):
             direct = texel[k] * shade * lut_z[iz, k] * lut_range[ir, k]
             val = w * (direct + lut_range[ir, 3 + k]) + (1.0 - w) * b_inf[k] * bg_gain
-            rgb[r, c, k] = _encode(val, gain[k], noise_sigma, noise_seed, pix + k)
+            rgb[r, c, k] = _encode(val, gain[k], noise_sigma, sums, k)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
 def _render_kernel(
-    rays, rot, origin, cells, classes, relief, tile_h, tile_tex, levels, level_dims,
+    rays, rot, origin, cells, cell_bytes, classes, relief, tile_h, tile_tex, levels,
     level_cells, params, sun, b_inf, lut_range, lut_z, noise_seed, gain, rgb, depth, seg,
 ):  # fmt: skip
     n = rays.shape[0]
@@ -630,8 +649,8 @@ def _render_kernel(
     for i in prange(n):
         # rows are visited in a strided order so every thread gets sky, seabed and near rows
         _render_row(
-            (i * stride) % n, rays, rot, origin, cells, classes, relief, tile_h,
-            tile_tex, levels, level_dims, level_cells, params, sun, b_inf, lut_range, lut_z,
+            (i * stride) % n, rays, rot, origin, cells, cell_bytes, classes, relief, tile_h,
+            tile_tex, levels, level_cells, params, sun, b_inf, lut_range, lut_z,
             noise_seed, gain, rgb, depth, seg,
         )  # fmt: skip
 
@@ -682,6 +701,7 @@ class Renderer:
         self._cells = np.empty(self.scene.height.shape, CELL_DTYPE)  # the kernel's layout
         self._cells["h"] = self.scene.height
         self._cells["rgba"] = self.scene.tex
+        self._cell_bytes = self._cells.view(np.uint8).reshape(*self._cells.shape, -1)
         self._level_cells = np.array(LEVEL_CELLS, np.int64)
         self._sun = SUN.astype(np.float64)
         h = self.camera.height
@@ -725,7 +745,8 @@ class Renderer:
             gain = np.ones(3)
             seed, sigma = np.uint64(0), 0.0
         else:
-            gain = 1.0 + self.gain_jitter * (rng.normal() + 0.3 * rng.normal(size=3))
+            z = rng.normal(size=4)  # the same draws as normal() then normal(size=3)
+            gain = 1.0 + self.gain_jitter * (z[0] + 0.3 * z[1:])
             seed, sigma = np.uint64(rng.integers(0, 2**63)), self.noise_sigma
         sc, site = self.scene, self.site
         params = np.array(
@@ -738,7 +759,7 @@ class Renderer:
         with parallel_chunksize(ROW_CHUNK):  # threads take rows as they free up
             _render_kernel(
                 self._rays, rot, np.array([pose.x, pose.y, pose.z]), self._cells,
-                sc.classes, sc.relief, sc.tile_height, sc.tile_tex, sc.levels, sc.level_dims,
+                self._cell_bytes, sc.classes, sc.relief, sc.tile_height, sc.tile_tex, sc.levels,
                 self._level_cells, params, self._sun, self._b_inf, self._lut_range, self._lut_z,
                 seed, gain, rgb, depth, seg,
             )  # fmt: skip
