@@ -181,7 +181,8 @@ def _add_benchmark(sub) -> None:
         action="extend",
         nargs="+",
         metavar="NAME",
-        help="benchmark scenario(s) (default: all six unless --world or --generated is given)",
+        help="benchmark scenario(s) (default: all six unless --world, --generated or --tanks "
+        "is given)",
     )
     p.add_argument(
         "--world", action="extend", nargs="+", metavar="FILE", help="site-map YAML file(s)"

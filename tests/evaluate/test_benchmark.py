@@ -185,3 +185,5 @@ def test_generated_validation_sites_are_fixed_and_only_added_when_asked():
         BenchmarkConfig(generated=-1)
     with pytest.raises(UivnavError, match="tanks"):
         BenchmarkConfig(tanks=1.5)
+    with pytest.raises(UivnavError, match="generated"):
+        BenchmarkConfig(generated=True)

@@ -13,12 +13,11 @@ def _summary():
     rock = {"bcd": _method(0.1), "uivnav": _method(0.12, collisions=0.2)}
     tank = {"bcd": _method(0.2), "uivnav": _method(0.1, collisions=1.0)}
     return {
-        "headline": {"uivnav": {"sites": ["reef"]}},
         "sites": {
-            "reef": {"ooi": "oyster", "methods": reef},
-            "rocks": {"ooi": "rock", "methods": rock},
-            "tank": {"ooi": "oyster", "methods": tank},
-            "no_uivnav": {"ooi": "oyster", "methods": {"bcd": _method(0.2)}},
+            "reef": {"ooi": "oyster", "oyster_site": True, "methods": reef},
+            "rocks": {"ooi": "rock", "oyster_site": False, "methods": rock},
+            "tank": {"ooi": "oyster", "oyster_site": False, "methods": tank},
+            "no_uivnav": {"ooi": "oyster", "oyster_site": True, "methods": {"bcd": _method(0.2)}},
         },
     }
 

@@ -150,7 +150,7 @@ def test_controller_protocol_and_site_altitude():
     ctrl.reset(site, Pose(5, 5, 3), vehicle, np.random.default_rng(0))
     depth, seg = frame(altitude=3.0)
     obs = Observation(Pose(5, 5, 3), 0, 0.0, None, depth, seg)
-    assert ctrl.act(obs).pitch_class == 3  # at the site's survey altitude: level
+    assert ctrl.act(obs) == Action(6, 3)  # no OOI: sweeps left; at survey altitude: level
     with pytest.raises(UivnavError, match="needs depth"):
         ctrl.act(Observation(Pose(5, 5, 3), 0, 0.0))
 

@@ -224,3 +224,28 @@ def test_bench_render_cli_writes_json(tmp_path, capsys):
     assert {"render_fps", "width", "height", "frames"} <= set(res)
     assert res["render_fps"] > 0 and (res["width"], res["height"], res["frames"]) == (32, 24, 10)
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == res
+
+
+def test_sensor_noise_is_zero_mean_unit_variance_and_independent():
+    from numba import njit
+
+    from uivnav.sim.render import _encode, _noise_sums
+
+    @njit
+    def draws(seed, n):  # value 0.25 → 0.5 after gamma 2, so ±σ·z stays inside 0..255
+        out = np.empty((n, 3))
+        for i in range(n):
+            sums = _noise_sums(seed, i)
+            for k in range(3):
+                out[i, k] = _encode(0.25, 1.0, 0.1, sums, k)
+        return out
+
+    z = (draws(np.uint64(12345), 200_000) + 0.5 - 128.0) / 25.5  # back to unit noise
+    assert np.abs(z.mean(axis=0)).max() < 0.01
+    assert np.abs(z.var(axis=0) - 1.0).max() < 0.02
+    corr = np.corrcoef(np.hstack([z[:-1], z[1:]]).T)  # 3 channels, then the next pixel's
+    assert np.abs(corr - np.eye(6))[:3].max() < 0.01
+    with pytest.raises(UivnavError, match="not finite"):
+        Renderer(SiteMap("s", np.zeros((10, 10), np.uint8), 1.0)).render(
+            Pose(5.0, 5.0, math.nan, 0.0, 0.0)
+        )

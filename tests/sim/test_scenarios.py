@@ -77,7 +77,7 @@ def test_generated_tanks_are_walled_seeded_and_startable():
         generate_tank(np.random.default_rng(3)).classes,
     )
     for seed in range(6):
-        tank = generate_tank(np.random.default_rng(seed))
+        tank = generate_tank(np.random.default_rng(seed), resolution_m=(0.1, 0.25)[seed % 2])
         edge = np.concatenate(
             [tank.classes[0], tank.classes[-1], tank.classes[:, 0], tank.classes[:, -1]]
         )

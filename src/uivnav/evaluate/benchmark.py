@@ -208,7 +208,7 @@ def available_methods(models_dir: str | None = None) -> list[str]:
 
 @dataclass(frozen=True)
 class BenchmarkConfig:
-    """``uivnav benchmark``. No scenarios, worlds or generated sites: all six scenarios; no
+    """``uivnav benchmark``. No scenarios, worlds, generated sites or tanks: all six scenarios; no
     methods: every available one; ``budget_m`` None: :data:`BUDGET_DIAGONALS` × each site's
     diagonal. ``generated`` adds that many procedurally generated oyster sites
     (``generated_000``…, seeds from :data:`GENERATED_SEED`, never used for training): the sites
@@ -238,7 +238,7 @@ class BenchmarkConfig:
             object.__setattr__(self, name, tuple(value) if value else ())
         for name in ("generated", "tanks"):
             value = getattr(self, name)
-            if not isinstance(value, int) or not 0 <= value <= 1000:
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1000:
                 raise UivnavError(f"{name} must be an integer in 0..1000, got {value!r}")
         if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
             raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")

@@ -16,15 +16,14 @@ def _pct(value: float | None) -> str:
 def _uivnav_section(summary: dict) -> list[str]:
     """Per site: uivnav's OOI fraction against BCD's and BB's with the targets met or not, its
     collisions and site exits, and what perception (vs uivnav-gt-ir) and imitation (vs expert)
-    cost. Targets apply to the headline's oyster sites and to rock sites."""
+    cost. Targets apply to the oyster sites of the headline and to rock sites."""
     rows = []
-    headline_sites = set(next(iter(summary.get("headline", {}).values()), {}).get("sites", []))
     for name, site in summary["sites"].items():
         methods = site["methods"]
         if "uivnav" not in methods:
             continue
         ours = methods["uivnav"]
-        if name in headline_sites:
+        if site["oyster_site"]:
             kind = "oyster"
         else:
             kind = "rock" if site["ooi"] == "rock" else ""  # the pool, tanks: no target

@@ -167,6 +167,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     from uivnav.perception.train import train as train_perception
 
     p, root = cfg.sizes, Path(cfg.out)
+    expert = ExpertConfig()  # the labeller; its settings are in the stamp, so new ones relabel
     size = {"width": p.width, "height": p.height}
 
     def dataset(ooi: str, sites: int, frames: int, seed: int):
@@ -201,7 +202,9 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         ))  # fmt: skip
         nets = Perception.load(_onnx(root, "depth"), _onnx(root, "seg_oyster"))
         write_ir(folder, nets, progress=cfg.progress)
-        summary = autolabel(AutolabelConfig(dataset=str(folder), progress=cfg.progress))
+        summary = autolabel(
+            AutolabelConfig(dataset=str(folder), expert=expert, progress=cfg.progress)
+        )
         return {"frames": summary["frames"], "labelled": summary["labelled"]}
 
     def bc(folder: Path) -> dict:
@@ -252,7 +255,6 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         return {"summary": str(folder / "results" / "summary.json"), "headline": summary}
 
     sized = asdict(p)
-    expert = asdict(ExpertConfig())  # the labeller's settings: new ones relabel from scratch
     perc = {k: sized[k] for k in ("width", "height", "perception_preset", "perception_epochs")}
     return [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
@@ -264,7 +266,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
-              "frames": p.policy_frames, "seed": cfg.seed, "expert": expert},
+              "frames": p.policy_frames, "seed": cfg.seed, "expert": asdict(expert)},
               ("depth", "seg_oyster")),
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
               ("policy_data",)),

@@ -43,6 +43,9 @@ PROFILES = {
 }
 
 
+RESUME_SETTINGS = ("batch_size", "lr", "flip", "seed", "annotator", "loss")  # must match
+
+
 @dataclass
 class TrainConfig:
     """Behaviour-cloning run. ``backbone``/``epochs`` of None take the profile's value."""
@@ -241,6 +244,12 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         "annotator": cfg.annotator,
         "loss": cfg.loss.to_dict(),
     }
+    if cfg.resume:  # a resumed run must continue the same training, or its weights differ
+        stored = src_meta.training
+        changed = [k for k in RESUME_SETTINGS if k in stored and stored[k] != training[k]]
+        if changed:
+            was = ", ".join(f"{k}={stored[k]!r} (now {training[k]!r})" for k in changed)
+            raise UivnavError(f"cannot resume {str(source)!r} with other settings: {was}")
     meta = PolicyMeta(model.config, ir_spec, actions, training, {})
     n = len(train)
     for epoch in range(start_epoch, cfg.epochs):

@@ -739,6 +739,8 @@ class Renderer:
 
     def render(self, pose: Pose, rng: np.random.Generator | None = None) -> Frame:
         """Render the camera view at ``pose``; ``rng`` adds sensor noise (None: noise-free)."""
+        if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.z, pose.heading, pose.pitch)):
+            raise UivnavError(f"cannot render a pose that is not finite: {pose}")
         cam = self.camera
         rot = camera_to_world(pose.heading, pose.pitch, cam.tilt_down_deg)
         if rng is None:

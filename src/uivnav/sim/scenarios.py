@@ -318,12 +318,15 @@ def generate_tank(
         inside = c.rect(wall, wall, w - wall, h - wall)
     reef = _random_reef(c, rng, w, h, scale=min(w, h) / 40.0)
     c.ooi = c.roughen(reef, rng, rng.uniform(0.05, 0.3)) & inside
-    c.obstacle |= ~inside
+    walls = ~inside
+    walls[[0, -1], :] = walls[:, [0, -1]] = True  # closed at any resolution
+    c.ooi &= ~walls
+    c.obstacle |= walls
     for _ in range(int(rng.integers(0, 4))):
         ox, oy = rng.uniform(0.2 * w, 0.8 * w), rng.uniform(0.2 * h, 0.8 * h)
         c.obstacle |= c.disc(ox, oy, rng.uniform(0.15, 0.5))
     relief = _relief(rng, c.ooi.shape, resolution_m, rng.uniform(0.0, 0.15))
-    start = replace(_free_start(c, rng, w, h), altitude_m=float(rng.uniform(1.5, 5.0)))
+    start = replace(_free_start(c, rng, w, h, keep=walls), altitude_m=float(rng.uniform(1.5, 5.0)))
     depth = max(float(rng.uniform(4.0, 10.0)), start.altitude_m + float(relief.max()) + 1.5)
     return c.site(
         name or f"tank_{int(rng.integers(1 << 30)):09d}",
@@ -373,8 +376,11 @@ def _random_reef(
     return reef
 
 
-def _free_start(c: Canvas, rng: np.random.Generator, w: float, h: float) -> StartPose:
-    """A start at least 3 m from obstacles and 3 m inside the boundary."""
+def _free_start(
+    c: Canvas, rng: np.random.Generator, w: float, h: float, keep: np.ndarray | None = None
+) -> StartPose:
+    """A start at least 3 m from obstacles and 3 m inside the boundary. If there is none the
+    obstacles are cleared (all but ``keep``, e.g. a tank's walls) and the start is the middle."""
     clearance = ndimage.distance_transform_edt(~c.obstacle) * c.res
     margin = min(3.0, 0.25 * min(w, h))
     ok = (
@@ -386,7 +392,7 @@ def _free_start(c: Canvas, rng: np.random.Generator, w: float, h: float) -> Star
     )
     rows, cols = np.nonzero(ok)
     if rows.size == 0:
-        c.obstacle[:] = False
+        c.obstacle[:] = False if keep is None else keep
         return StartPose(w / 2.0, h / 2.0, float(rng.uniform(0, 360)), 5.0)
     i = int(rng.integers(rows.size))
     return StartPose(
