@@ -354,7 +354,8 @@ def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m, out):
     """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,).
 
     On the site it reads the cells as plain bytes (``cell_bytes``, the (rows, cols, 8) uint8
-    view of the CELL_DTYPE grid): ~1.5 % faster per frame than the record field ``.rgba``."""
+    view of the CELL_DTYPE grid, ~1.5 % faster per frame than the record field ``.rgba``), off
+    it the periodic sand tile (``tile_tex``, (P, P, 4) uint8): one bilinear loop serves both."""
     u = x * inv_f + 0.5
     v = y * inv_f + 0.5
     i0 = int(math.floor(u))
@@ -364,26 +365,21 @@ def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m, out):
     w00, w01 = (1 - fu) * (1 - fv), fu * (1 - fv)
     w10, w11 = (1 - fu) * fv, fu * fv
     if 0.0 <= x < width_m and 0.0 <= y < height_m:
-        j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
-        i0u, i1u = np.uint64(i0), np.uint64(i0 + 1)
-        for k in range(4):
-            b = np.uint64(RGBA_BYTE + k)
-            out[k] = (
-                w00 * np.float32(cell_bytes[j0u, i0u, b])
-                + w01 * np.float32(cell_bytes[j0u, i1u, b])
-                + w10 * np.float32(cell_bytes[j1u, i0u, b])
-                + w11 * np.float32(cell_bytes[j1u, i1u, b])
-            ) * (1.0 / 255.0)
+        src, first = cell_bytes, RGBA_BYTE
+        ia, ib, ja, jb = i0, i0 + 1, j0, j0 + 1
     else:
+        src, first = tile_tex, 0
         p = tile_tex.shape[0]
         ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
-        for k in range(4):
-            out[k] = (
-                w00 * np.float32(tile_tex[ja, ia, k])
-                + w01 * np.float32(tile_tex[ja, ib, k])
-                + w10 * np.float32(tile_tex[jb, ia, k])
-                + w11 * np.float32(tile_tex[jb, ib, k])
-            ) * (1.0 / 255.0)
+    ia, ib, ja, jb = np.uint64(ia), np.uint64(ib), np.uint64(ja), np.uint64(jb)
+    for k in range(4):
+        b = np.uint64(first + k)
+        out[k] = (
+            w00 * np.float32(src[ja, ia, b])
+            + w01 * np.float32(src[ja, ib, b])
+            + w10 * np.float32(src[jb, ia, b])
+            + w11 * np.float32(src[jb, ib, b])
+        ) * (1.0 / 255.0)
     out[3] *= SHADE_SCALE
 
 
