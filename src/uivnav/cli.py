@@ -261,6 +261,9 @@ def _add_dataset(sub) -> None:
         "run. Benchmark scenarios are never used.",
     )
     p.add_argument("--sites", type=int, default=20, help="procedural sites (default 20)")
+    p.add_argument(
+        "--tanks", type=int, default=0, help="walled test tanks besides the sites (default 0)"
+    )
     p.add_argument("--frames", type=int, default=50, help="frames per site (default 50)")
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--ooi", choices=("oyster", "rock"), default="oyster")
@@ -279,8 +282,8 @@ def _run_dataset(args) -> int:
     except ValueError:
         raise UivnavError(f"--site-size must be W,H in metres, got {args.site_size!r}") from None
     cfg = DatasetConfig(
-        out=args.out, sites=args.sites, frames=args.frames, ooi=args.ooi, seed=args.seed,
-        width=args.width, height=args.height, site_size_m=(w, h),
+        out=args.out, sites=args.sites, tanks=args.tanks, frames=args.frames, ooi=args.ooi,
+        seed=args.seed, width=args.width, height=args.height, site_size_m=(w, h),
     )  # fmt: skip
     print(f"wrote {make_dataset(cfg)}")
     return 0
@@ -698,6 +701,9 @@ def _add_dagger(sub) -> None:
     p.add_argument("--out", default="runs/dagger", help="output folder (default runs/dagger)")
     p.add_argument("--policy", metavar="CKPT", help="start policy .pt (default: train BC first)")
     p.add_argument("--sites", type=int, help="collection sites per round (profile default)")
+    p.add_argument(
+        "--tanks", type=int, default=0, help="walled tanks flown per round besides the sites"
+    )
     p.add_argument("--eval-sites", type=int, help="held-out evaluation sites (profile default)")
     p.add_argument("--steps", type=int, help="control steps per flight (profile default)")
     p.add_argument(
@@ -721,7 +727,8 @@ def _run_dagger(args) -> int:
              "seed": args.seed}  # fmt: skip
     cfg = DaggerConfig(
         dataset=args.dataset, out=args.out, rounds=args.rounds, profile=args.profile,
-        policy=args.policy, sites=args.sites, eval_sites=args.eval_sites, steps=args.steps,
+        policy=args.policy, sites=args.sites, tanks=args.tanks, eval_sites=args.eval_sites,
+        steps=args.steps,
         epochs=args.epochs, controller=args.controller, depth_model=args.depth_model,
         seg_model=args.seg_model, ooi=args.ooi, seed=args.seed, train=train,
         command=_policy_command(args),
@@ -823,6 +830,12 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch threads for training")
     p.add_argument("--ship", action="store_true", help="copy the models into the package")
+    p.add_argument(
+        "--tanks",
+        action="store_true",
+        help="also train the policy in walled test tanks (the profile's policy_tanks and "
+        "dagger_tanks); an experiment, not the shipped recipe (see the README)",
+    )
     p.set_defaults(func=_cmd_reproduce)
 
 
@@ -831,7 +844,7 @@ def _cmd_reproduce(args) -> int:
 
     result = reproduce(ReproduceConfig(
         out=args.out, profile=args.profile, device=args.device, seed=args.seed, ship=args.ship,
-        threads=args.threads,
+        threads=args.threads, tanks=args.tanks,
     ))  # fmt: skip
     print(f"wrote {result['report']}")
     return 0

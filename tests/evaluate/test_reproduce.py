@@ -38,3 +38,17 @@ def test_unknown_profile_is_refused():
 
     with pytest.raises(UivnavError, match="unknown profile"):
         ReproduceConfig(profile="huge")
+
+
+def test_tanks_change_only_the_policy_stages(tmp_path):
+    from uivnav.evaluate.reproduce import build_stages
+
+    def params(**kw):
+        cfg = ReproduceConfig(profile="tiny", out=str(tmp_path), **kw)
+        return {s.name: s.params for s in build_stages(cfg)}
+
+    plain, tanks = params(), params(tanks=True)
+    assert plain["policy_data"]["tanks"] == plain["dagger"]["tanks"] == 0
+    assert tanks["policy_data"]["tanks"] == tanks["dagger"]["tanks"] == 1
+    changed = {name for name in plain if plain[name] != tanks[name]}
+    assert changed == {"policy_data", "dagger"}  # later stages follow through their deps

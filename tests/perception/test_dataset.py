@@ -55,6 +55,23 @@ def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset, dataset_config
             )
 
 
+def test_tanks_come_after_the_sites(tmp_path, tiny_dataset, dataset_config):
+    root = make_dataset(dataset_config(tmp_path / "t", sites=1, tanks=1, frames=2))
+    df = pd.read_csv(root / "frames.csv")
+    assert list(df["world"]) == ["gen_s1_0000"] * 2 + ["tank_s1_0001"] * 2
+    ref = pd.read_csv(tiny_dataset / "frames.csv")
+    ref = ref[ref["site_index"] == 0].iloc[:2]  # adding tanks leaves the reef sites as they were
+    for fa, fb in zip(df["frame_id"].iloc[:2], ref["frame_id"], strict=True):
+        np.testing.assert_array_equal(
+            np.asarray(Image.open(root / "rgb" / f"{fa:06d}.png")),
+            np.asarray(Image.open(tiny_dataset / "rgb" / f"{fb:06d}.png")),
+        )
+    tank = df[df["world"] == "tank_s1_0001"]
+    assert (tank["z_m"] > 0).all() and (tank["altitude_m"] >= 0.3).all()
+    make_dataset(dataset_config(root, sites=1, tanks=2, frames=2))  # one more tank is appended
+    assert list(pd.read_csv(root / "frames.csv")["world"].iloc[4:]) == ["tank_s1_0002"] * 2
+
+
 def test_resume_refuses_another_run(tmp_path, tiny_dataset, dataset_config):
     import shutil
 
@@ -125,3 +142,5 @@ def test_bad_config():
         DatasetConfig(ooi="coral")
     with pytest.raises(UivnavError, match="sites"):
         DatasetConfig(sites=0)
+    with pytest.raises(UivnavError, match="tanks"):
+        DatasetConfig(tanks=-1)

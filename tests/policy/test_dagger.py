@@ -7,8 +7,9 @@ from uivnav.errors import UivnavError
 from uivnav.label.frames import open_dataset
 from uivnav.label.labels import label_table
 from uivnav.perception.dataset import read_frames_csv
-from uivnav.policy.dagger import DaggerConfig, run_dagger
+from uivnav.policy.dagger import COLLECT_STREAM, EVAL_STREAM, DaggerConfig, _Flyer, run_dagger
 from uivnav.policy.data import load_dataset
+from uivnav.sim.world import OBSTACLE
 
 from .synth import write_rule_dataset
 
@@ -43,6 +44,20 @@ def test_one_tiny_round_end_to_end(tmp_path):
     assert res.policy_path == tmp_path / "dg" / "round_01" / "policy.pt"
 
 
+def test_collection_flies_tanks_after_the_reefs(tmp_path):
+    flyer = _Flyer(DaggerConfig(dataset=str(tmp_path), profile="tiny", sites=1, tanks=1))
+    reef, _, _ = flyer.site(COLLECT_STREAM, 0, 0)
+    tank, _, _ = flyer.site(COLLECT_STREAM, 0, 1)
+    held_out, _, _ = flyer.site(EVAL_STREAM, 0, 1)  # evaluation sites stay reefs
+    for site in (reef, tank, held_out):
+        border = (
+            site.classes[[0, -1], :].ravel().tolist() + site.classes[:, [0, -1]].ravel().tolist()
+        )
+        walled = all(c == OBSTACLE for c in border)
+        assert walled == (site is tank), site.name
+    assert tank.obstacle_height_m == tank.water_depth_m  # nothing flies over a tank wall
+
+
 def test_bad_dagger_configs(tmp_path):
     with pytest.raises(UivnavError, match="controller"):
         DaggerConfig(dataset=str(tmp_path), controller="magic")
@@ -52,3 +67,5 @@ def test_bad_dagger_configs(tmp_path):
         DaggerConfig(dataset=str(tmp_path), train={"init": "x"})
     with pytest.raises(UivnavError, match="both"):
         DaggerConfig(dataset=str(tmp_path), depth_model="d.onnx")
+    with pytest.raises(UivnavError, match="tanks"):
+        DaggerConfig(dataset=str(tmp_path), tanks=-1)

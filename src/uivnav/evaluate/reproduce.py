@@ -7,12 +7,12 @@ Stages, in the data flow's order (each in its own folder under ``--out``):
 2. ``depth`` — the U-Net depth net (berHu), trained on the oyster data.
 3. ``seg_oyster``, ``seg_rock`` — one segmentation net per OOI kind (Jaccard). The rock net is
    the only thing retrained for the domain-invariance experiment.
-4. ``policy_data`` — survey frames on other generated oyster sites; their IR is built by the
-   *trained* nets (what the policy sees in closed loop) and the expert labels them from the
-   simulator's ground truth.
+4. ``policy_data`` — survey frames on other generated oyster sites (with ``tanks``, walled
+   test tanks too); their IR is built by the *trained* nets (what the policy sees in closed
+   loop) and the expert labels them from the simulator's ground truth.
 5. ``bc`` — behaviour cloning of the policy on that IR.
-6. ``dagger`` — DAgger rounds: the policy flies generated sites with the trained nets, the
-   expert labels what it saw, the policy is retrained.
+6. ``dagger`` — DAgger rounds: the policy flies generated sites (and tanks) with the trained
+   nets, the expert labels what it saw, the policy is retrained.
 7. ``models`` — the ONNX models and ``manifest.json`` (the layout shipped in ``uivnav/models``).
 8. ``benchmark`` — every method on every scenario, with those models.
 
@@ -51,12 +51,14 @@ class Profile:
     perception_preset: str = "quick"
     perception_epochs: int = 12
     policy_sites: int = 60
+    policy_tanks: int = 12  # walled test tanks in the policy data with --tanks, besides the reefs
     policy_frames: int = 80  # per site
     policy_profile: str = "quick"
     policy_epochs: int = 12
     dagger_rounds: int = 2
     dagger_profile: str = "quick"
     dagger_sites: int = 8
+    dagger_tanks: int = 2  # per round with --tanks, besides the reef sites
     dagger_epochs: int = 4
     benchmark_seeds: int = 3
     benchmark_scenarios: tuple[str, ...] = ()  # () = all six
@@ -73,12 +75,14 @@ PROFILES = {
         perception_preset="tiny",
         perception_epochs=1,
         policy_sites=2,
+        policy_tanks=1,
         policy_frames=8,
         policy_profile="tiny",
         policy_epochs=1,
         dagger_rounds=1,
         dagger_profile="tiny",
         dagger_sites=1,
+        dagger_tanks=1,
         dagger_epochs=1,
         benchmark_seeds=1,
         benchmark_scenarios=("e_shape", "rock_reef"),
@@ -92,12 +96,14 @@ PROFILES = {
         perception_preset="paper",
         perception_epochs=100,
         policy_sites=100,
+        policy_tanks=20,
         policy_frames=200,
         policy_profile="paper",
         policy_epochs=100,
         dagger_rounds=3,
         dagger_profile="paper",
         dagger_sites=20,
+        dagger_tanks=5,
         dagger_epochs=10,
         benchmark_seeds=5,
     ),  # fmt: skip
@@ -115,6 +121,7 @@ class ReproduceConfig:
     threads: int | None = None  # torch threads (None: torch's default)
     bf16: bool = True  # bfloat16 autocast for CPU training (about 2× faster here)
     ship: bool = False
+    tanks: bool = False  # also train the policy in walled tanks (made wall collisions more common)
     models_dir: str = str(MODELS_DIR)
     progress: bool = True
     command: str = ""
@@ -167,6 +174,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     from uivnav.perception.train import train as train_perception
 
     p, root = cfg.sizes, Path(cfg.out)
+    policy_tanks, dagger_tanks = (p.policy_tanks, p.dagger_tanks) if cfg.tanks else (0, 0)
     expert = ExpertConfig()  # the labeller; its settings are in the stamp, so new ones relabel
     size = {"width": p.width, "height": p.height}
 
@@ -197,8 +205,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         from uivnav.label.expert import AutolabelConfig, autolabel
 
         make_dataset(DatasetConfig(
-            out=str(folder), sites=p.policy_sites, frames=p.policy_frames, ooi="oyster",
-            seed=cfg.seed + 3000, progress=cfg.progress, **size,
+            out=str(folder), sites=p.policy_sites, tanks=policy_tanks, frames=p.policy_frames,
+            ooi="oyster", seed=cfg.seed + 3000, progress=cfg.progress, **size,
         ))  # fmt: skip
         nets = Perception.load(_onnx(root, "depth"), _onnx(root, "seg_oyster"))
         write_ir(folder, nets, progress=cfg.progress)
@@ -230,7 +238,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         bc_policy = json.loads((root / "bc" / "stage.json").read_text())["result"]["policy"]
         result = run_dagger(DaggerConfig(
             dataset=str(data), out=str(folder / "runs"), rounds=p.dagger_rounds,
-            profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites,
+            profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites, tanks=dagger_tanks,
             epochs=p.dagger_epochs, controller="nets", depth_model=str(_onnx(root, "depth")),
             seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
@@ -266,12 +274,13 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
-              "frames": p.policy_frames, "seed": cfg.seed, "expert": asdict(expert)},
+              "tanks": policy_tanks, "frames": p.policy_frames, "seed": cfg.seed,
+              "expert": asdict(expert)},
               ("depth", "seg_oyster")),
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
               ("policy_data",)),
-        Stage("dagger", dagger, {k: sized[k] for k in ("dagger_rounds", "dagger_profile",
-              "dagger_sites", "dagger_epochs")}, ("bc",)),
+        Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
+              "dagger_sites", "dagger_epochs")}, "tanks": dagger_tanks}, ("bc",)),
         Stage("models", models, {}, ("depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
               "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),

@@ -49,10 +49,12 @@ SEG_MAX_ID = 2
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    """``uivnav dataset``: ``sites`` procedural sites × ``frames`` frames per site, into ``out``."""
+    """``uivnav dataset``: ``sites`` procedural reefs and ``tanks`` walled test tanks (after
+    the reefs) × ``frames`` frames per site, into ``out``."""
 
     out: str = "data/perception"
     sites: int = 20
+    tanks: int = 0
     frames: int = 50  # per site
     ooi: str = "oyster"
     seed: int = 0
@@ -70,6 +72,8 @@ class DatasetConfig:
 
         if self.sites < 1 or self.frames < 1:
             raise UivnavError(f"sites and frames must be ≥ 1, got {self.sites} and {self.frames}")
+        if self.tanks < 0:
+            raise UivnavError(f"tanks must be ≥ 0, got {self.tanks}")
         if self.ooi not in OOI_KINDS:
             raise UivnavError(f"ooi must be one of {OOI_KINDS}, got {self.ooi!r}")
         lo, hi = self.altitude_m
@@ -351,7 +355,7 @@ def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
         )
     ours = df[df["site_index"] >= 0]
     for row in ours.itertuples():
-        expected = (f"gen_s{cfg.seed}_{int(row.site_index):04d}", cfg.ooi, cfg.width, cfg.height)
+        expected = (_site_name(cfg, int(row.site_index)), cfg.ooi, cfg.width, cfg.height)
         got = (row.world, row.ooi, int(row.width), int(row.height))
         if got != expected:
             raise UivnavError(
@@ -361,6 +365,20 @@ def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
             )
     counts = {int(k): int(v) for k, v in ours.groupby("site_index").size().items()}
     return counts, int(df["frame_id"].max()) + 1
+
+
+def _site_name(cfg: DatasetConfig, index: int) -> str:
+    return f"{'gen' if index < cfg.sites else 'tank'}_s{cfg.seed}_{index:04d}"
+
+
+def _site(cfg: DatasetConfig, index: int, site_seed: int):
+    """Site ``index`` of the dataset: a generated reef, or past ``cfg.sites`` a walled tank."""
+    from uivnav.sim.scenarios import generate_site, generate_tank
+
+    rng, name = np.random.default_rng(site_seed), _site_name(cfg, index)
+    if index < cfg.sites:
+        return generate_site(rng, ooi=cfg.ooi, size_m=cfg.site_size_m, name=name)
+    return generate_tank(rng, ooi=cfg.ooi, name=name)
 
 
 def _row(frame_id, site, index, site_seed, frame_seed, pose, alt, water, camera) -> dict:
@@ -389,11 +407,11 @@ def _row(frame_id, site, index, site_seed, frame_seed, pose, alt, water, camera)
 
 
 def make_dataset(cfg: DatasetConfig) -> Path:
-    """Render ``cfg.sites × cfg.frames`` frames into ``cfg.out``; resumes an interrupted run."""
+    """Render ``(cfg.sites + cfg.tanks) × cfg.frames`` frames into ``cfg.out``; resumes an
+    interrupted run."""
     from uivnav.sim.camera import CameraConfig
     from uivnav.sim.optics import random_water
     from uivnav.sim.render import Renderer
-    from uivnav.sim.scenarios import generate_site
     from uivnav.sim.vehicle import altitude
 
     root = Path(cfg.out)
@@ -402,20 +420,16 @@ def make_dataset(cfg: DatasetConfig) -> Path:
     csv = root / FRAMES_CSV
     done, next_id = _frames_done(root, cfg)
     camera = CameraConfig(width=cfg.width, height=cfg.height)
-    bar = tqdm(total=cfg.sites * cfg.frames, desc="rendering frames", disable=not cfg.progress)
-    bar.update(sum(min(done.get(i, 0), cfg.frames) for i in range(cfg.sites)))
-    for i in range(cfg.sites):
+    n_sites = cfg.sites + cfg.tanks
+    bar = tqdm(total=n_sites * cfg.frames, desc="rendering frames", disable=not cfg.progress)
+    bar.update(sum(min(done.get(i, 0), cfg.frames) for i in range(n_sites)))
+    for i in range(n_sites):
         have = done.get(i, 0)
         if have >= cfg.frames:
             continue
         site_rng = np.random.default_rng([cfg.seed, i, 101])
         site_seed = int(site_rng.integers(1 << 31))
-        site = generate_site(
-            np.random.default_rng(site_seed),
-            ooi=cfg.ooi,
-            size_m=cfg.site_size_m,
-            name=f"gen_s{cfg.seed}_{i:04d}",
-        )
+        site = _site(cfg, i, site_seed)
         water = random_water(site_rng)
         poses = survey_trajectory(site, cfg, site_rng, cfg.frames)
         renderer = Renderer(site, camera=camera, water=water, seed=site_seed)

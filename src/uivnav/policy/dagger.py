@@ -58,6 +58,7 @@ class DaggerConfig:
     profile: str = "quick"
     policy: str | None = None
     sites: int | None = None
+    tanks: int = 0  # walled test tanks flown each round besides the ``sites`` reefs
     eval_sites: int | None = None
     steps: int | None = None
     epochs: int | None = None
@@ -82,6 +83,8 @@ class DaggerConfig:
         for name in ("sites", "eval_sites", "steps", "epochs"):
             if not 1 <= getattr(self, name) <= 100000:
                 raise UivnavError(f"{name} must be ≥ 1, got {getattr(self, name)}")
+        if not 0 <= self.tanks <= 100000:
+            raise UivnavError(f"tanks must be ≥ 0, got {self.tanks}")
         if self.controller not in CONTROLLERS:
             raise UivnavError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if (self.depth_model is None) != (self.seg_model is None):
@@ -124,16 +127,19 @@ class _Flyer:
                 self.perception = shipped_models(cfg.ooi)[1]
 
     def site(self, stream: int, rnd: int, i: int):
+        """Site ``i`` of a round: a generated reef, or (collecting, past ``cfg.sites``) a tank."""
         from uivnav.sim.optics import random_water
-        from uivnav.sim.scenarios import generate_site
+        from uivnav.sim.scenarios import generate_site, generate_tank
 
         rng = np.random.default_rng([self.cfg.seed, stream, rnd, i])
         site_seed = int(rng.integers(1 << 31))
         kind = "eval" if stream == EVAL_STREAM else f"r{rnd:02d}"
         name = f"dagger_s{self.cfg.seed}_{kind}_{i:03d}"
-        site = generate_site(
-            np.random.default_rng(site_seed), self.cfg.ooi, self.cfg.site_size_m, name=name
-        )
+        site_rng = np.random.default_rng(site_seed)
+        if stream == COLLECT_STREAM and i >= self.cfg.sites:
+            site = generate_tank(site_rng, self.cfg.ooi, name=name)
+        else:
+            site = generate_site(site_rng, self.cfg.ooi, self.cfg.site_size_m, name=name)
         return site, site_seed, random_water(rng)
 
     def ir_of(self, frame, ir_spec) -> np.ndarray:
@@ -294,7 +300,8 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
         }
         if rnd < cfg.rounds:
             added = 0
-            for i in tqdm(range(cfg.sites), desc=f"round {rnd}: collect", disable=not cfg.progress):
+            collect = range(cfg.sites + cfg.tanks)
+            for i in tqdm(collect, desc=f"round {rnd}: collect", disable=not cfg.progress):
                 added += append_run(root, *flyer.fly(session, COLLECT_STREAM, rnd, i, record=True),
                                     partial(flyer.ir_of, ir_spec=session.meta.ir))  # fmt: skip
             row["frames_added"] = added
