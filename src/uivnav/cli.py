@@ -262,7 +262,10 @@ def _add_dataset(sub) -> None:
     )
     p.add_argument("--sites", type=int, default=20, help="procedural sites (default 20)")
     p.add_argument(
-        "--tanks", type=int, default=0, help="walled test tanks besides the sites (default 0)"
+        "--tanks",
+        type=int,
+        default=0,
+        help="walled test tanks (12–30 m across, after the sites; default 0)",
     )
     p.add_argument("--frames", type=int, default=50, help="frames per site (default 50)")
     p.add_argument("--out", required=True, help="dataset folder")
