@@ -90,9 +90,9 @@ def test_render_is_deterministic_and_noise_needs_an_rng(flat_renderer):
 def test_same_seed_same_scene_other_seed_other_scene():
     site = _flat_site((40, 40))
     a, b, c = build_scene(site, 3), build_scene(site, 3), build_scene(site, 4)
-    np.testing.assert_array_equal(a.height, b.height)
-    np.testing.assert_array_equal(a.tex, b.tex)
-    assert not np.array_equal(a.height, c.height)
+    np.testing.assert_array_equal(a.cells, b.cells)
+    assert not np.array_equal(a.cells["h"], c.cells["h"])
+    assert not np.array_equal(a.cells["rgba"], c.cells["rgba"])
 
 
 def test_depth_is_clipped_to_the_range_and_sky_is_water(flat_renderer):

@@ -23,10 +23,8 @@ def _uivnav_section(summary: dict) -> list[str]:
         if "uivnav" not in methods:
             continue
         ours = methods["uivnav"]
-        if site["oyster_site"]:
-            kind = "oyster"
-        else:
-            kind = "rock" if site["ooi"] == "rock" else ""  # the pool, tanks: no target
+        # the targets' kind of site; the pool and tanks have none
+        kind = "oyster" if site["oyster_site"] else "rock" if site["ooi"] == "rock" else ""
         cells = []
         for base in ("bcd", "bb"):
             if base not in methods or not methods[base]["ooi_fraction"] > 0:

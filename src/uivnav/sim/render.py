@@ -54,6 +54,7 @@ FADE_FRACTION = 0.25  # share of the range that fades into the veiling light
 SHADE_SCALE = 1.25  # shading is stored as uint8 · SHADE_SCALE / 255
 LUT_STEP_M = 0.005  # resolution of the attenuation look-up tables
 ROW_CHUNK = 4  # image rows a render thread takes at a time (dynamic scheduling)
+CELL_DTYPE = np.dtype([("h", np.float32), ("rgba", np.uint8, (4,))])  # a render-grid cell
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,8 @@ class Scene:
     site: SiteMap
     seed: int
     fine_m: float
-    height: np.ndarray  # (Hf+2, Wf+2) float32 surface without obstacles (m), edge-padded
-    tex: np.ndarray  # (Hf+2, Wf+2, 4) uint8 albedo R, G, B and top-surface shading, padded
+    cells: np.ndarray  # (Hf+2, Wf+2) CELL_DTYPE, edge-padded: "h" the surface without
+    # obstacles (m), "rgba" uint8 albedo R, G, B and top-surface shading
     classes: np.ndarray  # (rows, cols) uint8, south-up
     relief: np.ndarray  # (rows, cols) float32, south-up
     tile_height: np.ndarray  # (P, P) float32 periodic sand ripples (for off-site seabed)
@@ -278,8 +279,7 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
         site=site,
         seed=seed,
         fine_m=f,
-        height=np.ascontiguousarray(np.pad(height, 1, mode="edge"), np.float32),
-        tex=np.ascontiguousarray(np.pad(tex, ((1, 1), (1, 1), (0, 0)), mode="edge")),
+        cells=_cells(np.pad(height, 1, mode="edge"), np.pad(tex, ((1, 1), (1, 1), (0, 0)), "edge")),
         classes=classes,
         relief=relief,
         tile_height=np.ascontiguousarray(tile_h),
@@ -289,6 +289,14 @@ def build_scene(site: SiteMap, seed: int = 0) -> Scene:
         outside_max=float(edge.max() + np.abs(tile_h).max() + ENVELOPE_MARGIN_M),
         min_height=float(min(height.min(), relief.min() - np.abs(tile_h).max())),
     )
+
+
+def _cells(height: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+    """Height (m) and uint8 RGBA grids in the kernel's one-grid layout (CELL_DTYPE)."""
+    cells = np.empty(height.shape, CELL_DTYPE)
+    cells["h"] = height
+    cells["rgba"] = rgba
+    return cells
 
 
 def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
@@ -303,7 +311,6 @@ def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
 # kernel reads one CELL_DTYPE grid: a cell's height and its RGBA share 8 bytes, so the texture
 # lookup at a hit finds in cache the lines that the march and the refinement just read there
 # (separate height and texture grids cost a cache miss per hit pixel).
-CELL_DTYPE = np.dtype([("h", np.float32), ("rgba", np.uint8, (4,))])
 RGBA_BYTE = CELL_DTYPE.fields["rgba"][1]  # offset of the RGBA bytes in a cell
 
 # params: scalar inputs of the kernel, in this order
@@ -694,10 +701,8 @@ class Renderer:
         self.fine_step = float(fine_step)
         self.scene = build_scene(site, self.seed)
         self._rays = np.ascontiguousarray(self.camera.pixel_rays(), np.float32)
-        self._cells = np.empty(self.scene.height.shape, CELL_DTYPE)  # the kernel's layout
-        self._cells["h"] = self.scene.height
-        self._cells["rgba"] = self.scene.tex
-        self._cell_bytes = self._cells.view(np.uint8).reshape(*self._cells.shape, -1)
+        cells = self.scene.cells
+        self._cell_bytes = cells.view(np.uint8).reshape(*cells.shape, -1)
         self._level_cells = np.array(LEVEL_CELLS, np.int64)
         self._sun = SUN.astype(np.float64)
         h = self.camera.height
@@ -756,7 +761,7 @@ class Renderer:
         seg = np.empty((cam.height, cam.width), np.uint8)
         with parallel_chunksize(ROW_CHUNK):  # threads take rows as they free up
             _render_kernel(
-                self._rays, rot, np.array([pose.x, pose.y, pose.z]), self._cells,
+                self._rays, rot, np.array([pose.x, pose.y, pose.z]), sc.cells,
                 self._cell_bytes, sc.classes, sc.relief, sc.tile_height, sc.tile_tex, sc.levels,
                 self._level_cells, params, self._sun, self._b_inf, self._lut_range, self._lut_z,
                 seed, gain, rgb, depth, seg,
