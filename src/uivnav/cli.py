@@ -731,10 +731,9 @@ def _run_dagger(args) -> int:
     cfg = DaggerConfig(
         dataset=args.dataset, out=args.out, rounds=args.rounds, profile=args.profile,
         policy=args.policy, sites=args.sites, tanks=args.tanks, eval_sites=args.eval_sites,
-        steps=args.steps,
-        epochs=args.epochs, controller=args.controller, depth_model=args.depth_model,
-        seg_model=args.seg_model, ooi=args.ooi, seed=args.seed, train=train,
-        command=_policy_command(args),
+        steps=args.steps, epochs=args.epochs, controller=args.controller,
+        depth_model=args.depth_model, seg_model=args.seg_model, ooi=args.ooi, seed=args.seed,
+        train=train, command=_policy_command(args),
     )  # fmt: skip
     res = run_dagger(cfg)
     print(format_table(res.rows))
