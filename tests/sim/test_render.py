@@ -8,6 +8,7 @@ from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.optics import WATER_TYPES, WaterType, random_water, water_type
 from uivnav.sim.render import Frame, Renderer, build_scene, save_frame, topdown_image
+from uivnav.sim.scenarios import generate_site
 from uivnav.sim.vehicle import Pose
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap, StartPose
 
@@ -59,6 +60,29 @@ def test_wall_ahead_is_an_obstacle_at_the_exact_depth():
     assert frame.depth[r, c] == pytest.approx(3.0 / dx, abs=1e-3)
     # the whole centre band of the image sees the wall
     assert (frame.seg[r - 2 : r + 2, :] == OBSTACLE).all()
+
+
+def test_block_skipping_finds_what_a_plain_fine_march_finds():
+    """The max-pyramid only skips space: with it disabled (every block 'too high') the kernel
+    marches every fine step, and the images agree but where the two step phases sample a
+    feature thinner than a step differently (a corner a ray clips, a grazing shell)."""
+    site = generate_site(np.random.default_rng(3), size_m=(20.0, 15.0))  # shells, obstacles
+    cam = CameraConfig(width=64, height=48)
+    fast, plain = Renderer(site, cam, seed=1), Renderer(site, cam, seed=1)
+    plain.scene.levels[...] = 1e3
+    rng = np.random.default_rng(0)
+    err, seg_differs = [], []
+    for _ in range(12):
+        x, y = rng.uniform(2, 18), rng.uniform(2, 13)
+        z = float(site.surface_height(x, y)) + rng.uniform(0.5, 6.0)
+        pose = Pose(x, y, z, rng.uniform(-math.pi, math.pi), rng.uniform(-0.4, 0.3))
+        a, b = fast.render(pose), plain.render(pose)
+        err.append(np.abs(a.depth - b.depth).ravel())
+        seg_differs.append((a.seg != b.seg).ravel())
+    err = np.concatenate(err)
+    assert np.median(err) < 1e-3
+    assert np.mean(err > 0.05) < 0.02 and np.mean(err > 0.5) < 0.005
+    assert np.mean(np.concatenate(seg_differs)) < 0.005
 
 
 def test_ooi_cells_are_segmented_as_ooi():

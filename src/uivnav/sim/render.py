@@ -4,7 +4,8 @@ A :class:`Scene` turns a :class:`~uivnav.sim.world.SiteMap` and a seed into a fi
 (≈5 cm: seabed relief, sand ripples, oyster shells or boulders inside OOI cells) with albedo and
 shading textures; obstacles are vertical-walled blocks ``obstacle_height_m`` tall on their site
 cells. :class:`Renderer` marches one ray per pixel (numba, parallel over image rows) against
-that heightfield: a max-height mipmap lets it skip whole blocks the ray passes above, then it
+that heightfield: a max-height mipmap lets it skip whole blocks the ray passes above (block to
+block like a grid DDA, so a step's cost does not wait on the last one's arithmetic), then it
 steps one fine cell at a time near the surface, and refines the hit by a bisection and a secant
 step (wall hits are computed exactly on the cell boundary). It returns a :class:`Frame`:
 
@@ -480,6 +481,8 @@ def _render_row(
         s_lo, f_lo, c_lo = s, -1.0, np.uint8(0)
         f_hi, c_hi = 0.0, np.uint8(0)
         lvl = n_levels - 1
+        bi, bj = -1, -1  # the ray's block at level lvl (bi < 0: find it from the position)
+        step_x, step_y = 2 * ahead_x - 1, 2 * ahead_y - 1
         hit = False
         while s < max_range:
             px = ox + s * dx
@@ -492,6 +495,7 @@ def _render_row(
             if not on_site:
                 # off the site: sand no higher than outside_max until the ray enters the site
                 t_in = _enter_rect(px, py, dx, dy, width_m, height_m)
+                bi = -1
                 if pz > outside_max:
                     t_down = (pz - outside_max) * inv_ndz
                     if t_in >= 1e30 and t_down >= 1e30:
@@ -505,30 +509,47 @@ def _render_row(
                 # here and in the fine step index with uint64 (all indices are >= 0 there):
                 # numba then leaves out its negative-index wrap-around (shorter address math)
                 lv = np.uint64(lvl)
-                ib = inv_bm[lv]
-                bi = int(px * ib)  # on the site: at most one past the level's last block
-                bj = int(py * ib)
+                if bi < 0 or bj < 0:
+                    ib = inv_bm[lv]
+                    bi = int(px * ib)  # on the site: at most one past the level's last block
+                    bj = int(py * ib)
                 m = levels[lv, np.uint64(bj), np.uint64(bi)]
+                while pz <= m and lvl > 0:  # below this block's top: try its child, same s
+                    lvl -= 1
+                    lv = np.uint64(lvl)
+                    ib = inv_bm[lv]
+                    bi = int(px * ib)
+                    bj = int(py * ib)
+                    m = levels[lv, np.uint64(bj), np.uint64(bi)]
                 if pz > m:
+                    # block exits in absolute ray parameters: they depend on the block index
+                    # only, so a step to the next block at this level is a short chain (DDA)
                     bm = bm_m[lv]
-                    tx = ((bi + ahead_x) * bm - px) * inv_dx if inv_dx < 1e29 else 1e30
-                    ty = ((bj + ahead_y) * bm - py) * inv_dy if inv_dy < 1e29 else 1e30
-                    t_exit = min(tx, ty)
+                    sx = ((bi + ahead_x) * bm - ox) * inv_dx if inv_dx < 1e29 else 1e30
+                    sy = ((bj + ahead_y) * bm - oy) * inv_dy if inv_dy < 1e29 else 1e30
+                    s_exit = min(sx, sy)
                     t_down = (pz - m) * inv_ndz
                     s_lo, f_lo = s, -1.0
-                    if t_exit <= t_down:
-                        s += t_exit + 1e-6
+                    if s_exit - s <= t_down:
+                        s = max(s_exit, s) + 1e-6
                         # climb only into a parent block not yet tried (parents hold 4 × 4)
-                        if tx <= ty:
-                            climb = (bi >> 2) != ((bi + 2 * ahead_x - 1) >> 2)
+                        if sx <= sy:
+                            climb = (bi >> 2) != ((bi + step_x) >> 2)
+                            bi += step_x
                         else:
-                            climb = (bj >> 2) != ((bj + 2 * ahead_y - 1) >> 2)
+                            climb = (bj >> 2) != ((bj + step_y) >> 2)
+                            bj += step_y
                         if climb and lvl < n_levels - 1:
                             lvl += 1
+                            bi >>= 2
+                            bj >>= 2
                         continue
                     s += t_down
-                lvl -= 1
-                continue
+                    lvl -= 1
+                    bi = -1
+                    continue
+                lvl = -1  # below a level-0 block's top: step finely from here
+                bi = -1
             # the surface on the site, written out rather than a _surface call: this is the
             # hottest lookup, and each call of an inlined array-taking helper costs atomic
             # reference-count updates of its arrays. Same arithmetic as _surface, but px, py
@@ -561,6 +582,7 @@ def _render_row(
             s += step
             if above > 0.1:
                 lvl = 0
+                bi = -1
         # --- refine: bisect, then an exact wall crossing or a secant step ---
         bg_gain = min(max(1.0 + 0.6 * dz / dnorm, 0.4), 1.6)
         lo, hi, s_hit, wall = s_lo, s, s, False
