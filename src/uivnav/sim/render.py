@@ -330,25 +330,51 @@ NOISE_INV_STD = 1.0 / math.sqrt(4 * (32**2 - 1) / 12.0)  # … and 1 / its stand
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _surface(x, y, cells, classes, relief, tile_h, inv_f, inv_res, obst_h):
-    """Height of the rendered surface at (x, y) and the class of its site cell (0 off-site)."""
-    rows, cols = classes.shape
-    u = x * inv_f + 0.5  # padded index space: cell centre i sits at u = i + 1
+def _grid_position(x, y, inv_f):
+    """Padded-grid cell (i0, j0) below-left of (x, y) and the bilinear fractions (fu, fv): cell
+    centre i sits at u = i + 1 (the grids are padded by one cell)."""
+    u = x * inv_f + 0.5
     v = y * inv_f + 0.5
     i0 = int(math.floor(u))
     j0 = int(math.floor(v))
+    return i0, j0, u - i0, v - j0
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _site_surface(x, y, cells, classes, inv_f, inv_res, obst_h):
+    """Height of the rendered surface at (x, y) on the site and the class of its cell.
+
+    x, y >= 0 here, so int() is floor (cheaper); min() catches rounding at the far edge. The
+    hot loads index with uint64: numba then leaves out its negative-index wrap-around."""
+    rows, cols = classes.shape
+    ci = min(int(x * inv_res), cols - 1)
+    cj = min(int(y * inv_res), rows - 1)
+    u = x * inv_f + 0.5  # padded index space: cell centre i sits at u = i + 1
+    v = y * inv_f + 0.5
+    i0 = int(u)
+    j0 = int(v)
     fu = u - i0
     fv = v - j0
+    j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
+    i0u, i1u = np.uint64(i0), np.uint64(i0 + 1)
+    h = (cells[j0u, i0u].h * (1 - fu) + cells[j0u, i1u].h * fu) * (1 - fv) + (
+        cells[j1u, i0u].h * (1 - fu) + cells[j1u, i1u].h * fu
+    ) * fv
+    cls = classes[np.uint64(cj), np.uint64(ci)]
+    if cls == OBSTACLE:
+        h += obst_h
+    return h, cls
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _surface(x, y, cells, classes, relief, tile_h, inv_f, inv_res, obst_h):
+    """Height of the rendered surface at (x, y) and the class of its site cell (0 off-site)."""
+    rows, cols = classes.shape
     ci = int(math.floor(x * inv_res))
     cj = int(math.floor(y * inv_res))
     if 0 <= ci < cols and 0 <= cj < rows:
-        h = (cells[j0, i0].h * (1 - fu) + cells[j0, i0 + 1].h * fu) * (1 - fv) + (
-            cells[j0 + 1, i0].h * (1 - fu) + cells[j0 + 1, i0 + 1].h * fu
-        ) * fv
-        c = classes[cj, ci]
-        if c == OBSTACLE:
-            h += obst_h
-        return h, c
+        return _site_surface(x, y, cells, classes, inv_f, inv_res, obst_h)
+    i0, j0, fu, fv = _grid_position(x, y, inv_f)
     p = tile_h.shape[0]
     ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
     h = (tile_h[ja, ia] * (1 - fu) + tile_h[ja, ib] * fu) * (1 - fv) + (
@@ -358,18 +384,28 @@ def _surface(x, y, cells, classes, relief, tile_h, inv_f, inv_res, obst_h):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m, out):
-    """Bilinear albedo R, G, B and shading at (x, y) into ``out`` (4,).
+def _bilerp_byte(src, ia, ib, ja, jb, k, w00, w01, w10, w11):
+    """Byte ``k`` of texels [ja|jb, ia|ib] of ``src`` blended with the weights, /255, float32."""
+    return np.float32(
+        (
+            w00 * np.float32(src[ja, ia, k])
+            + w01 * np.float32(src[ja, ib, k])
+            + w10 * np.float32(src[jb, ia, k])
+            + w11 * np.float32(src[jb, ib, k])
+        )
+        * (1.0 / 255.0)
+    )
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m):
+    """Bilinear albedo R, G, B and shading at (x, y), a tuple of four float32.
 
     On the site it reads the cells as plain bytes (``cell_bytes``, the (rows, cols, 8) uint8
     view of the CELL_DTYPE grid, ~1.5 % faster per frame than the record field ``.rgba``), off
-    it the periodic sand tile (``tile_tex``, (P, P, 4) uint8): one bilinear loop serves both."""
-    u = x * inv_f + 0.5
-    v = y * inv_f + 0.5
-    i0 = int(math.floor(u))
-    j0 = int(math.floor(v))
-    fu = u - i0
-    fv = v - j0
+    it the periodic sand tile (``tile_tex``, (P, P, 4) uint8): one bilinear blend serves both.
+    A tuple rather than an output array: ~2 % faster per frame."""
+    i0, j0, fu, fv = _grid_position(x, y, inv_f)
     w00, w01 = (1 - fu) * (1 - fv), fu * (1 - fv)
     w10, w11 = (1 - fu) * fv, fu * fv
     if 0.0 <= x < width_m and 0.0 <= y < height_m:
@@ -380,15 +416,11 @@ def _texel(x, y, cell_bytes, tile_tex, inv_f, width_m, height_m, out):
         p = tile_tex.shape[0]
         ia, ib, ja, jb = i0 % p, (i0 + 1) % p, j0 % p, (j0 + 1) % p
     ia, ib, ja, jb = np.uint64(ia), np.uint64(ib), np.uint64(ja), np.uint64(jb)
-    for k in range(4):
-        b = np.uint64(first + k)
-        out[k] = (
-            w00 * np.float32(src[ja, ia, b])
-            + w01 * np.float32(src[ja, ib, b])
-            + w10 * np.float32(src[jb, ia, b])
-            + w11 * np.float32(src[jb, ib, b])
-        ) * (1.0 / 255.0)
-    out[3] *= SHADE_SCALE
+    r = _bilerp_byte(src, ia, ib, ja, jb, np.uint64(first), w00, w01, w10, w11)
+    g = _bilerp_byte(src, ia, ib, ja, jb, np.uint64(first + 1), w00, w01, w10, w11)
+    b = _bilerp_byte(src, ia, ib, ja, jb, np.uint64(first + 2), w00, w01, w10, w11)
+    shade = _bilerp_byte(src, ia, ib, ja, jb, np.uint64(first + 3), w00, w01, w10, w11)
+    return r, g, b, np.float32(shade * SHADE_SCALE)
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -460,7 +492,6 @@ def _render_row(
     ox, oy, oz = origin[0], origin[1], origin[2]
     flat = AMBIENT + (1 - AMBIENT) * sun[2]
     fade_len = FADE_FRACTION * max_range
-    texel = np.empty(4, np.float32)
     for c in range(img_w):
         rx, ry, rz = rays[r, c, 0], rays[r, c, 1], rays[r, c, 2]
         dx = rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2] * rz
@@ -550,27 +581,8 @@ def _render_row(
                     continue
                 lvl = -1  # below a level-0 block's top: step finely from here
                 bi = -1
-            # the surface on the site, written out rather than a _surface call: this is the
-            # hottest lookup, and each call of an inlined array-taking helper costs atomic
-            # reference-count updates of its arrays. Same arithmetic as _surface, but px, py
-            # >= 0 here, so int() is floor (cheaper); min() catches rounding at the far edge
             if on_site:
-                ci = min(int(px * inv_res), cols - 1)
-                cj = min(int(py * inv_res), rows - 1)
-                u = px * inv_f + 0.5
-                v = py * inv_f + 0.5
-                i0 = int(u)
-                j0 = int(v)
-                fu = u - i0
-                fv = v - j0
-                j0u, j1u = np.uint64(j0), np.uint64(j0 + 1)
-                i0u, i1u = np.uint64(i0), np.uint64(i0 + 1)
-                h = (cells[j0u, i0u].h * (1 - fu) + cells[j0u, i1u].h * fu) * (1 - fv) + (
-                    cells[j1u, i0u].h * (1 - fu) + cells[j1u, i1u].h * fu
-                ) * fv
-                cls = classes[np.uint64(cj), np.uint64(ci)]
-                if cls == OBSTACLE:
-                    h += obst_h
+                h, cls = _site_surface(px, py, cells, classes, inv_f, inv_res, obst_h)
             else:
                 h, cls = _surface(px, py, cells, classes, relief, tile_h, inv_f, inv_res, obst_h)
             above = pz - h
@@ -597,10 +609,13 @@ def _render_row(
             k = 0
             while k < n_bisect:
                 mid = 0.5 * (lo + hi)
-                h, cls = _surface(
-                    ox + mid * dx, oy + mid * dy, cells, classes, relief, tile_h, inv_f,
-                    inv_res, obst_h,
-                )  # fmt: skip
+                qx, qy = ox + mid * dx, oy + mid * dy
+                if 0.0 <= qx < width_m and 0.0 <= qy < height_m:  # the lean on-site lookup
+                    h, cls = _site_surface(qx, qy, cells, classes, inv_f, inv_res, obst_h)
+                else:
+                    h, cls = _surface(
+                        qx, qy, cells, classes, relief, tile_h, inv_f, inv_res, obst_h
+                    )
                 above = oz + mid * dz - h
                 if above <= 0.0:
                     hi, f_hi, c_hi = mid, above, cls
@@ -637,7 +652,7 @@ def _render_row(
         pz = oz + s_hit * dz
         s_tex = hi if wall else s_hit  # walls: sample the obstacle cell, not its neighbour
         px, py = ox + s_tex * dx, oy + s_tex * dy
-        _texel(px, py, cell_bytes, tile_tex, inv_f, width_m, height_m, texel)
+        texel = _texel(px, py, cell_bytes, tile_tex, inv_f, width_m, height_m)
         shade = texel[3]
         if wall:
             xl, yl = ox + lo * dx, oy + lo * dy
