@@ -537,7 +537,7 @@ def _render_row(
                 step = min(OUTSIDE_STEP * ds_fine, t_in + 1e-6)
             elif lvl >= 0:
                 # max-mipmap traversal: skip whole blocks the ray passes above. The hot loads
-                # here and in the fine step index with uint64 (all indices are >= 0 there):
+                # here and in _site_surface index with uint64 (all indices are >= 0 there):
                 # numba then leaves out its negative-index wrap-around (shorter address math)
                 lv = np.uint64(lvl)
                 if bi < 0 or bj < 0:
@@ -610,7 +610,8 @@ def _render_row(
             while k < n_bisect:
                 mid = 0.5 * (lo + hi)
                 qx, qy = ox + mid * dx, oy + mid * dy
-                if 0.0 <= qx < width_m and 0.0 <= qy < height_m:  # the lean on-site lookup
+                # on the site the lean lookup: calling _surface here measured ~4 % slower a frame
+                if 0.0 <= qx < width_m and 0.0 <= qy < height_m:
                     h, cls = _site_surface(qx, qy, cells, classes, inv_f, inv_res, obst_h)
                 else:
                     h, cls = _surface(
