@@ -273,3 +273,28 @@ def test_sensor_noise_is_zero_mean_unit_variance_and_independent():
         Renderer(SiteMap("s", np.zeros((10, 10), np.uint8), 1.0)).render(
             Pose(5.0, 5.0, math.nan, 0.0, 0.0)
         )
+
+
+def test_gallery_pictures_are_what_their_commands_render(tmp_path):
+    """Each PNG of docs/gallery is re-rendered by the command its README gives for it."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    from uivnav.cli import main
+
+    gallery = Path(__file__).parents[2] / "docs" / "gallery"
+    rows = re.findall(
+        r"^\| `(\w+\.png)` \| `uivnav (render [^`]+)` \|$",
+        (gallery / "README.md").read_text(),
+        re.M,
+    )
+    assert len(rows) == 5
+    for name, command in rows:
+        args = shlex.split(command)
+        args[args.index("--out") + 1] = str(tmp_path / name)
+        assert main(args) == 0
+        made = np.asarray(Image.open(tmp_path / name / "panel" / "000000.png"), np.int16)
+        shipped = np.asarray(Image.open(gallery / name), np.int16)
+        assert made.shape == shipped.shape, name
+        assert np.abs(made - shipped).mean() < 0.5, f"{name} is stale: rerun its command"
