@@ -291,10 +291,10 @@ def test_gallery_pictures_are_what_their_commands_render(tmp_path):
     )
     assert len(rows) == 5
     for name, command in rows:
-        args = shlex.split(command)
-        args[args.index("--out") + 1] = str(tmp_path / name)
+        args, out = shlex.split(command), tmp_path / Path(name).stem
+        args[args.index("--out") + 1] = str(out)
         assert main(args) == 0
-        made = np.asarray(Image.open(tmp_path / name / "panel" / "000000.png"), np.int16)
+        made = np.asarray(Image.open(out / "panel" / "000000.png"), np.int16)
         shipped = np.asarray(Image.open(gallery / name), np.int16)
         assert made.shape == shipped.shape, name
         assert np.abs(made - shipped).mean() < 0.5, f"{name} is stale: rerun its command"
