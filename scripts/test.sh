@@ -12,8 +12,13 @@ if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/pip install -q --upgrade pip
-.venv/bin/pip install -q -e '.[test,ros2]'
+.venv/bin/pip install -q -e '.[test,ros2,train,ray]'
+# the Blender validation set (uivnav dataset --blender): bpy declares numpy<2 but runs on
+# numpy 2, so it goes in without its dependencies (docs/perception/README.md)
+.venv/bin/pip install -q --no-deps bpy==5.0.1
 .venv/bin/ruff check src tests
 .venv/bin/ruff format --check src tests
+.venv/bin/lint-imports  # the layer contracts in pyproject.toml
+.venv/bin/mkdocs build --strict --quiet -d "$(mktemp -d)"  # the docs site builds cleanly
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 .venv/bin/pytest "$@"

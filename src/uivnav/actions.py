@@ -89,22 +89,37 @@ def mirror_yaw_class(yaw_class: int) -> int:
 
 @dataclass(frozen=True)
 class Action:
-    """One command: a yaw class and a pitch class (0..6 each, 3 = hold)."""
+    """One command: a yaw class and a pitch class (0..6 each, 3 = hold) and a surge command.
+
+    ``surge`` is the commanded forward speed as a fraction of the vehicle's cruise speed, in
+    [0, 1]: 1 cruise (the paper's constant surge), 0.5 slow, 0 stop (yaw classes then turn the
+    vehicle in place). The policy predicts only the two classes (``as_array``); surge is set by
+    the safety layer (:mod:`uivnav.policy.shield`) or a teacher, and stored beside the classes.
+    """
 
     yaw_class: int = CENTER_CLASS
     pitch_class: int = CENTER_CLASS
+    surge: float = 1.0
 
     def __post_init__(self) -> None:
         class_to_steps(self.yaw_class)
         class_to_steps(self.pitch_class)
+        if isinstance(self.surge, bool) or not (
+            isinstance(self.surge, (int, float, np.floating)) and 0.0 <= self.surge <= 1.0
+        ):
+            raise UivnavError(
+                f"surge must be a fraction of cruise speed in [0, 1], got {self.surge!r}"
+            )
 
     def as_array(self) -> np.ndarray:
-        """As a Gymnasium ``MultiDiscrete([7, 7])`` sample."""
+        """The two classes, as a Gymnasium ``MultiDiscrete([7, 7])`` sample (no surge)."""
         return np.array([self.yaw_class, self.pitch_class], dtype=np.int64)
 
     @classmethod
-    def from_array(cls, a) -> Action:
-        return cls(int(a[0]), int(a[1]))
+    def from_array(cls, a, surge: float = 1.0) -> Action:
+        return cls(int(a[0]), int(a[1]), float(surge))
 
 
 HOLD = Action(CENTER_CLASS, CENTER_CLASS)
+STOP = Action(CENTER_CLASS, CENTER_CLASS, 0.0)
+"""Hold heading and pitch at zero surge: the vehicle brakes to a stop and stays (neutral)."""

@@ -8,6 +8,7 @@ arguments and calls a single entry point. Heavy imports happen inside handlers s
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from uivnav.errors import UivnavError
@@ -28,13 +29,33 @@ def _write_json(path: str, obj) -> None:
         raise UivnavError(f"cannot write {str(out)!r} ({exc.strerror})") from None
 
 
-def _timing_args(p, threads: int, threads_help: str) -> None:
-    """The options every per-frame speed benchmark shares."""
-    p.add_argument("--frames", type=int, default=200, help="timed frames (default 200)")
-    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
-    p.add_argument("--threads", type=int, default=threads, help=threads_help)
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=120)
+def _main_process() -> bool:
+    from uivnav.parallel.ddp import is_main_process
+
+    return is_main_process()
+
+
+def _ray_args(p, what: str) -> None:
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help=f"run each {what} as a Ray task: alone, on a Ray started here; 'auto', HOST:PORT or "
+        "ray://HOST:PORT joins a cluster (the ray extra; docs/scale-out.md)",
+    )
+    p.add_argument("--ray-cpus", type=int, metavar="N", help="CPUs of a local Ray (default: all)")
+
+
+def _ray_config(args):
+    """The RayConfig of ``--ray [ADDRESS] --ray-cpus N`` (None without --ray)."""
+    if args.ray is None:
+        if args.ray_cpus is not None:
+            raise UivnavError("--ray-cpus needs --ray")
+        return None
+    from uivnav.parallel.tasks import RayConfig
+
+    return RayConfig(args.ray, args.ray_cpus)
 
 
 def _parse_methods(text: str) -> list[str]:
@@ -126,46 +147,10 @@ def _cmd_render(args) -> int:
     return 0
 
 
-# ``uivnav bench TARGET``: each entry adds one TARGET sub-parser to the bench group. Stages add
-# theirs below their own section with ``BENCH_TARGETS.append(_bench_<target>)``; name them
-# ``_bench_*`` (build_parser calls every ``_add_*``).
-BENCH_TARGETS: list = []
-
-
 def _add_bench(sub) -> None:
-    p = sub.add_parser("bench", help="speed benchmarks (render, ...), written as JSON")
-    targets = p.add_subparsers(dest="target", required=True, metavar="TARGET")
-    for add_target in BENCH_TARGETS:
-        add_target(targets)
+    from uivnav.bench.commands import add_bench
 
-
-def _bench_render(targets) -> None:
-    p = targets.add_parser(
-        "render",
-        help="frames/s of RGB + depth + seg rendering over grid_world",
-        description="Render a fixed flight over grid_world (after a warm-up) and report "
-        "render_fps = 1 / median frame time, with RGB, depth, seg and sensor noise.",
-    )
-    p.add_argument("--json", help="also write the result to this JSON file")
-    p.add_argument("--frames", type=int, default=300, help="timed frames (default 300)")
-    p.add_argument("--warmup", type=int, default=20, help="untimed frames first (default 20)")
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=120)
-    p.set_defaults(func=_run_bench_render)
-
-
-def _run_bench_render(args) -> int:
-    import json
-    from pathlib import Path
-
-    from uivnav.sim.render import RenderBench, bench_render
-
-    cfg = RenderBench(frames=args.frames, warmup=args.warmup, width=args.width, height=args.height)
-    print(json.dumps(bench_render(cfg, Path(args.json) if args.json else None)))
-    return 0
-
-
-BENCH_TARGETS.append(_bench_render)
+    add_bench(sub)
 
 
 # --- baselines / evaluate --------------------------------------------------------------------
@@ -202,6 +187,14 @@ def _add_benchmark(sub) -> None:
         metavar="N",
         help="add N generated walled test tanks (validation sites, like --generated)",
     )
+    p.add_argument("--water", help="water type of every site, e.g. coastal_7C (default coastal_1C)")
+    p.add_argument(
+        "--sonar",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="mount the simulated forward sonar (Ping2-like) for the safety layer (default: off, "
+        "camera only)",
+    )
     p.add_argument(
         "--methods",
         type=_parse_methods,
@@ -213,19 +206,43 @@ def _add_benchmark(sub) -> None:
         type=float,
         help="distance budget in metres (default: 2 × each site's diagonal)",
     )
+    p.add_argument(
+        "--current-mps",
+        type=float,
+        default=0.0,
+        help="water current (m/s, a random direction per run, seeded) that dead reckoning does "
+        "not see (default 0)",
+    )
+    p.add_argument(
+        "--speed-error",
+        type=float,
+        default=0.0,
+        help="true speed off the nominal by a factor drawn in 1 ± this per run (default 0)",
+    )
+    p.add_argument(
+        "--heading-noise-deg",
+        type=float,
+        default=0.0,
+        help="standard deviation of each period's heading error (deg, default 0)",
+    )
     p.add_argument("--out", default="runs/benchmark", help="output folder (replaced when done)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    _ray_args(p, "(site, method, seed) run")
     p.add_argument("--models-dir", help="trained models for the learned methods")
     p.set_defaults(func=_cmd_benchmark)
 
 
 def _cmd_benchmark(args) -> int:
     from uivnav.evaluate.benchmark import BenchmarkConfig, run_benchmark
+    from uivnav.sim.vehicle import DriftConfig, VehicleConfig
 
     cfg = BenchmarkConfig(
         scenarios=args.scenario, worlds=args.world, generated=args.generated, tanks=args.tanks,
         methods=args.methods, seeds=args.seeds,
         budget_m=args.budget_m, out=args.out, workers=args.workers, models_dir=args.models_dir,
+        ray=_ray_config(args), water=args.water, sonar=args.sonar,
+        vehicle=VehicleConfig(drift=DriftConfig(args.current_mps, args.speed_error,
+                                                args.heading_noise_deg)),
     )  # fmt: skip
     summary = run_benchmark(cfg)
     for method, h in summary["headline"].items():
@@ -267,28 +284,85 @@ def _add_dataset(sub) -> None:
         default=0,
         help="walled test tanks (12–30 m across, after the sites; default 0)",
     )
-    p.add_argument("--frames", type=int, default=50, help="frames per site (default 50)")
+    p.add_argument(
+        "--frames", type=int, help="frames per site (default 50; --blender: per scene, 12)"
+    )
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--ooi", choices=("oyster", "rock"), default="oyster")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--width", type=int, default=160, help="image width in px (default 160)")
     p.add_argument("--height", type=int, default=120, help="image height in px (default 120)")
     p.add_argument("--site-size", default="40,30", help="site size W,H in metres (default 40,30)")
+    _ray_args(p, "site")
+    src = p.add_argument_group("other sources (docs/own-footage.md, docs/perception/README.md)")
+    one = src.add_mutually_exclusive_group()
+    one.add_argument(
+        "--blender",
+        action="store_true",
+        help="validation set rendered by Blender Cycles (needs bpy; never train on it)",
+    )
+    one.add_argument(
+        "--from-video", metavar="FILE", help="frames of your own video (no ground truth)"
+    )
+    one.add_argument("--from-images", metavar="DIR", help="your own images (PNG/JPEG, RGBA too)")
+    src.add_argument("--scenes", type=int, default=8, help="--blender: scenes (default 8)")
+    src.add_argument("--samples", type=int, default=16, help="--blender: Cycles samples (16)")
+    src.add_argument(
+        "--masks",
+        metavar="DIR",
+        help="--from-images: OOI mask PNGs named like the images (0/1/2 or 0/255)",
+    )
+    src.add_argument("--every", type=int, default=1, help="--from-video: keep every n-th frame")
+    src.add_argument("--max-frames", type=int, help="--from-video/--from-images: at most this many")
+    src.add_argument(
+        "--resize",
+        choices=("crop", "refuse"),
+        default="crop",
+        help="frames of another size: centre crop to 4:3 and resize, or refuse",
+    )
     p.set_defaults(func=_run_dataset)
 
 
 def _run_dataset(args) -> int:
     from uivnav.perception.dataset import DatasetConfig, make_dataset
 
+    if args.blender or args.from_video or args.from_images:
+        return _run_dataset_source(args)
     try:
         w, h = (float(v) for v in args.site_size.split(","))
     except ValueError:
         raise UivnavError(f"--site-size must be W,H in metres, got {args.site_size!r}") from None
     cfg = DatasetConfig(
-        out=args.out, sites=args.sites, tanks=args.tanks, frames=args.frames, ooi=args.ooi,
+        out=args.out, sites=args.sites, tanks=args.tanks, frames=args.frames or 50, ooi=args.ooi,
         seed=args.seed, width=args.width, height=args.height, site_size_m=(w, h),
+        ray=_ray_config(args),
     )  # fmt: skip
     print(f"wrote {make_dataset(cfg)}")
+    return 0
+
+
+def _run_dataset_source(args) -> int:
+    """``uivnav dataset --blender`` / ``--from-video`` / ``--from-images``."""
+    if args.blender:
+        from uivnav.perception.blender import BlenderConfig, render_blender
+
+        cfg = BlenderConfig(
+            out=args.out, scenes=args.scenes, frames=args.frames or 12, seed=args.seed,
+            width=args.width, height=args.height, samples=args.samples,
+        )  # fmt: skip
+        out = render_blender(cfg)
+        print(f"wrote {out} ({cfg.scenes * cfg.frames} Blender frames: validation only)")
+        return 0
+    from uivnav.perception.footage import FootageConfig, import_footage
+
+    cfg = FootageConfig(
+        source=args.from_video or args.from_images, out=args.out,
+        kind="video" if args.from_video else "images", masks=args.masks, every=args.every,
+        max_frames=args.max_frames, width=args.width, height=args.height, resize=args.resize,
+        ooi=args.ooi,
+    )  # fmt: skip
+    out, n = import_footage(cfg)
+    print(f"wrote {out} ({n} frames, {cfg.width}×{cfg.height} px, no ground truth)")
     return 0
 
 
@@ -320,6 +394,12 @@ def _perception_train_parser(sub, task: str) -> None:
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--restart", action="store_true", help="ignore OUT's last checkpoint")
+    p.add_argument("--init", metavar="MODEL",
+                   help="fine-tune from our .pt/.onnx net, e.g. src/uivnav/models/seg_oyster.onnx "
+                   "(its architecture; BatchNorm statistics frozen)")  # fmt: skip
+    p.add_argument("--augment", action="store_true",
+                   help="photometric camera-response augmentation (white balance, exposure, "
+                   "gamma, vignetting, blur, noise; perception/augment.py)")  # fmt: skip
     p.set_defaults(func=lambda args: _run_train_perception(args, task))
 
 
@@ -344,9 +424,12 @@ def _run_train_perception(args, task: str) -> int:
         batch_size=args.batch_size, lr=args.lr, lr_decay=args.lr_decay,
         val_fraction=args.val_fraction, ooi=args.ooi, max_frames=args.max_frames, seed=args.seed,
         bf16=args.bf16, device=args.device, threads=args.threads, restart=args.restart,
+        init=args.init, augment=args.augment,
         command=_perception_command(args),
     )  # fmt: skip
-    print(train(cfg).report())
+    result = train(cfg)
+    if _main_process():  # under torchrun, rank 0 reports
+        print(result.report())
     return 0
 
 
@@ -402,8 +485,10 @@ def _add_perception_eval(sub) -> None:
         "perception-eval",
         help="depth and OOI metrics of perception models on a dataset (ONNX Runtime path)",
         description="Run the models as the vehicle does (ONNX Runtime) on every frame of DATA and "
-        "print depth AbsRel / RMSE / δ<1.25 and OOI IoU / F1 within the usable range (and IoU "
-        "over all pixels). Use a dataset made with another --seed for held-out sites.",
+        "print depth AbsRel / RMSE / δ<1.25, OOI IoU / F1 within the usable range (and IoU "
+        "over all pixels) and obstacle-pixel depth: AbsRel, δ<1.25 and the share predicted "
+        "farther than 1.25× the truth. Use a dataset made with another --seed for held-out "
+        "sites; a folder without depth/ (own footage with masks) gets OOI figures only.",
     )
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--usable-range", type=float, default=10.0, help="metres (default 10)")
@@ -418,12 +503,18 @@ def _run_perception_eval(args) -> int:
 
     res = evaluate_perception(_perception_source(args), args.data, args.usable_range)
     res["command"] = _perception_command(args)
-    d, s = res["depth"], res["seg"]
-    print(
-        f"{res['frames']} frames from {res['sites']} sites; within {args.usable_range:g} m: depth "
-        f"AbsRel {d['abs_rel']:.3f}, RMSE {d['rmse_m']:.3f} m, δ<1.25 {d['delta1']:.3f}; OOI "
-        f"IoU {s['iou']:.3f}, F1 {s['f1']:.3f} (all pixels: IoU {s['iou_all']:.3f})"
-    )
+    d, s, o = res["depth"], res["seg"], res["obstacles"]
+    head = f"{res['frames']} frames from {res['sites']} sites"
+    if d is None:  # own footage with masks: no depth to score
+        print(f"{head}; no depth: OOI IoU {s['iou']:.3f}, F1 {s['f1']:.3f} (all pixels)")
+    else:
+        print(
+            f"{head}; within {args.usable_range:g} m: depth AbsRel {d['abs_rel']:.3f}, RMSE "
+            f"{d['rmse_m']:.3f} m, δ<1.25 {d['delta1']:.3f}; OOI IoU {s['iou']:.3f}, F1 "
+            f"{s['f1']:.3f} (all pixels: IoU {s['iou_all']:.3f}); obstacle pixels "
+            f"({o['pixels']}): AbsRel {o['abs_rel']:.3f}, δ<1.25 {o['delta1']:.3f}, predicted "
+            f"too far (>1.25×) {o['too_far']:.3f}"
+        )
     if args.json:
         _write_json(args.json, res)
     return 0
@@ -448,44 +539,6 @@ def _run_perception_panel(args) -> int:
     perception = _perception_source(args)
     print(f"wrote {stages_panel(perception, args.data, args.out, args.frames, args.seed)}")
     return 0
-
-
-def _bench_perception(targets) -> None:
-    p = targets.add_parser(
-        "perception",
-        help="ms per 160×120 frame of depth + seg (ONNX Runtime) and of the IR",
-        description="Time depth + segmentation through ONNX Runtime (intra-op threads 2) and "
-        "Algorithm 1 per frame, after a warm-up; report median, p90 and min milliseconds. "
-        "Without models, freshly initialised nets of --preset are timed (speed does not depend "
-        "on the weights; the JSON says 'weights': 'random-init').",
-    )
-    p.add_argument("--json", help="also write the result to this JSON file")
-    p.add_argument("--depth-model", help="depth net (.pt/.onnx); default: random-init")
-    p.add_argument("--seg-model", help="segmentation net (.pt/.onnx); default: random-init")
-    p.add_argument("--preset", choices=("tiny", "quick", "paper"), default="quick")
-    _timing_args(p, threads=2, threads_help="ONNX Runtime intra-op threads")
-    p.set_defaults(func=_run_bench_perception)
-
-
-def _run_bench_perception(args) -> int:
-    import json
-
-    from uivnav.perception.infer import PerceptionBench, bench_perception
-
-    cfg = PerceptionBench(
-        depth_model=args.depth_model, seg_model=args.seg_model, preset=args.preset,
-        width=args.width, height=args.height, frames=args.frames, warmup=args.warmup,
-        threads=args.threads,
-    )  # fmt: skip
-    result = {**bench_perception(cfg), "command": _perception_command(args)}
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        _write_json(args.json, result)
-    return 0
-
-
-BENCH_TARGETS.append(_bench_perception)
 
 
 # --- label -----------------------------------------------------------------------------------
@@ -671,7 +724,8 @@ def _run_train_policy(args) -> int:
     from uivnav.policy.model import IRSpec
     from uivnav.policy.train import TrainConfig, train_policy
 
-    ir = IRSpec(**{k: v for k, v in (("cmap", args.cmap), ("max_depth_m", args.max_depth)) if v})
+    pairs = (("cmap", args.cmap), ("max_depth_m", args.max_depth))
+    ir = IRSpec(**{k: v for k, v in pairs if v is not None})
     cfg = TrainConfig(
         dataset=args.dataset, out=args.out, profile=args.profile, backbone=args.backbone,
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device,
@@ -681,6 +735,8 @@ def _run_train_policy(args) -> int:
         command=_policy_command(args, ("dataset",)),
     )  # fmt: skip
     res = train_policy(cfg)
+    if not _main_process():  # under torchrun, rank 0 reports
+        return 0
     m = res.metrics
     print(
         f"best epoch {m['epoch']}: yaw exact {m['yaw_exact']:.3f} / ±1 {m['yaw_within1']:.3f}, "
@@ -719,6 +775,7 @@ def _add_dagger(sub) -> None:
     p.add_argument("--seg-model", help="with --controller nets (default: shipped models)")
     p.add_argument("--ooi", choices=("oyster", "rock"), default="oyster")
     _policy_train_args(p, "fine-tuning epochs per round (profile default)")
+    _ray_args(p, "flight")
     p.set_defaults(func=_run_dagger)
 
 
@@ -733,46 +790,12 @@ def _run_dagger(args) -> int:
         policy=args.policy, sites=args.sites, tanks=args.tanks, eval_sites=args.eval_sites,
         steps=args.steps, epochs=args.epochs, controller=args.controller,
         depth_model=args.depth_model, seg_model=args.seg_model, ooi=args.ooi, seed=args.seed,
-        train=train, command=_policy_command(args),
+        train=train, command=_policy_command(args), ray=_ray_config(args),
     )  # fmt: skip
     res = run_dagger(cfg)
     print(format_table(res.rows))
     print(f"wrote {args.out}/dagger.csv, {args.out}/dagger.json; final policy {res.policy_path}")
     return 0
-
-
-def _bench_pipeline(targets) -> None:
-    p = targets.add_parser(
-        "pipeline",
-        help="latency of one RGB frame → depth + seg → IR → policy → action",
-        description="Time the Navigator on 160×120 frames with ONNX Runtime: pipeline_ms "
-        "(median), pipeline_p90_ms, pipeline_hz for the default backbone (top-level keys) and "
-        "for every backbone asked for (by_backbone). Uses the shipped models when "
-        "src/uivnav/models/manifest.json exists, else random-init nets (same speed).",
-    )
-    p.add_argument("--json", help="also write the result to this JSON file")
-    p.add_argument("--backbones", default="default,resnet50",
-                   help="comma-separated: default, small_cnn, mobilenet_v3_small, resnet18, "
-                   "resnet50 (default: default,resnet50)")  # fmt: skip
-    _timing_args(p, threads=1, threads_help="ONNX Runtime threads per model")
-    p.set_defaults(func=_run_bench_pipeline)
-
-
-def _run_bench_pipeline(args) -> int:
-    import json
-    from pathlib import Path
-
-    from uivnav.policy.navigator import PipelineBench, bench_pipeline
-
-    cfg = PipelineBench(
-        backbones=tuple(_parse_methods(args.backbones)), frames=args.frames, warmup=args.warmup,
-        threads=args.threads, width=args.width, height=args.height,
-    )  # fmt: skip
-    print(json.dumps(bench_pipeline(cfg, Path(args.json) if args.json else None), indent=2))
-    return 0
-
-
-BENCH_TARGETS.append(_bench_pipeline)
 
 
 # --- reproduce -------------------------------------------------------------------------------
@@ -808,10 +831,13 @@ def _cmd_survey(args) -> int:
         controller=args.controller, out=args.out, seed=args.seed, budget_m=args.budget_m,
         video=args.video, fps=args.fps, models_dir=args.models_dir,
     ))  # fmt: skip
+    budget = f" of a {m['budget_m']:.0f} m budget" if m["budget_m"] else ""
+    fraction, imaged = m["ooi_fraction"], m["ooi_imaged_share"]
     print(
-        f"{m['controller']} on {m['site']}: {m['path_length_m']:.1f} m flown, "
-        f"{m['ooi_distance_m']:.1f} m over OOI ({100 * m['ooi_fraction']:.1f}%), "
-        f"OOI coverage {100 * m['ooi_coverage']:.1f}%, collisions {m['collisions']}, "
+        f"{m['controller']} on {m['site']}: {m['path_length_m']:.1f} m flown{budget}, "
+        f"{m['ooi_distance_m']:.1f} m over OOI (OOI fraction "
+        f"{'–' if fraction is None else f'{100 * fraction:.1f}%'}), OOI imaged "
+        f"{'–' if imaged is None else f'{100 * imaged:.1f}%'}, collisions {m['collisions']}, "
         f"ended by {m['termination']}; wrote {args.out}/trajectory.png, metrics.json"
         + (f", {args.video}" if args.video else "")
     )
@@ -838,6 +864,7 @@ def _add_reproduce(sub) -> None:
         help="also train the policy in walled test tanks (the profile's policy_tanks and "
         "dagger_tanks); an experiment, not the shipped recipe (see the README)",
     )
+    _ray_args(p, "dataset site, DAgger flight and benchmark run")
     p.set_defaults(func=_cmd_reproduce)
 
 
@@ -846,7 +873,7 @@ def _cmd_reproduce(args) -> int:
 
     result = reproduce(ReproduceConfig(
         out=args.out, profile=args.profile, device=args.device, seed=args.seed, ship=args.ship,
-        threads=args.threads, tanks=args.tanks,
+        threads=args.threads, tanks=args.tanks, ray=_ray_config(args),
     ))  # fmt: skip
     print(f"wrote {result['report']}")
     return 0
@@ -943,13 +970,20 @@ def _add_deploy(sub) -> None:
     p.add_argument(
         "--vehicle",
         default="dry-run",
-        help="mavlink:CONNECTION (BlueOS: mavlink:udpin:0.0.0.0:14550) or dry-run",
+        help="mavlink:CONNECTION (BlueOS: mavlink:udpin:0.0.0.0:14550; serial: "
+        "mavlink:/dev/ttyACM0[,BAUD]) or dry-run",
     )
     p.add_argument("--dry-run", action="store_true", help="connect, but never arm or send")
     p.add_argument("--mode", default="ALT_HOLD", help="ArduSub mode set before arming")
     p.add_argument("--record", default=None, help="MCAP recording of IR, actions, PWM")
     p.add_argument("--no-camera-record", action="store_true", help="record IR only, no RGB")
     p.add_argument("--connect-timeout", type=float, default=10.0, help="heartbeat wait, s")
+    p.add_argument(
+        "--sonar",
+        metavar="SPEC",
+        help="forward Ping/Ping2 sonar for the safety layer: udp:HOST:PORT or "
+        "serial:DEVICE[:BAUD] (default: none, camera only)",
+    )
     _deploy_loop_args(p)
     _deploy_pwm_args(p)
     p.set_defaults(func=_run_deploy)
@@ -966,6 +1000,7 @@ def _run_deploy(args) -> int:
         record_camera=not args.no_camera_record,
         connect_timeout_s=args.connect_timeout,
         loop=_deploy_loop_config(args, args.mode),
+        sonar=args.sonar,
     )
     return _deploy_exit(deploy(cfg))
 
@@ -981,6 +1016,12 @@ def _add_ros2(sub) -> None:
     p.add_argument("--image-topic", default="/camera/image_raw")
     _deploy_loop_args(p)
     _deploy_pwm_args(p)
+    p.add_argument(
+        "--sonar",
+        metavar="SPEC",
+        help="forward Ping/Ping2 sonar for the safety layer: udp:HOST:PORT or "
+        "serial:DEVICE[:BAUD] (default: none, camera only)",
+    )
     p.add_argument("ros_args", nargs="*", help="arguments for rclpy after --, e.g. --ros-args")
     p.set_defaults(func=_run_ros2)
 
@@ -993,6 +1034,7 @@ def _run_ros2(args) -> int:
         image_topic=args.image_topic,
         loop=_deploy_loop_config(args, None),
         ros_args=tuple(args.ros_args),
+        sonar=args.sonar,
     )
     return _deploy_exit(run_ros2(cfg, make_navigator(args.navigator)))
 
@@ -1001,8 +1043,10 @@ def _add_sim_vehicle(sub) -> None:
     p = sub.add_parser(
         "sim-vehicle",
         help="a simulated BlueROV2 speaking ArduSub MAVLink, serving camera frames",
-        description="Emulates ArduSub (heartbeat, modes, arming, RC override) over MAVLink and "
-        "moves the simulated vehicle; frames on http://127.0.0.1:PORT/frame. Example: uivnav "
+        description="Emulates ArduSub over MAVLink (heartbeat, modes, arming, RC override, its "
+        "usual telemetry at its usual rates, a small parameter set) and moves the simulated "
+        "vehicle; frames on http://127.0.0.1:PORT/frame. A ground station such as MAVProxy or "
+        "QGC can connect. Example: uivnav "
         "sim-vehicle --site grid_world --connection udpout:127.0.0.1:14550 --frame-port 8090",
     )
     p.add_argument("--site", default="grid_world", help="scenario name or site YAML file")
@@ -1014,6 +1058,12 @@ def _add_sim_vehicle(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
     p.add_argument("--trajectory", default=None, help="write trajectory + metrics JSON here")
+    p.add_argument(
+        "--sonar",
+        metavar="udpin:HOST:PORT",
+        help="serve the simulated forward sonar over the Ping protocol here "
+        "(deploy --sonar udp:HOST:PORT reads it)",
+    )
     _deploy_pwm_args(p)
     p.set_defaults(func=_run_sim_vehicle)
 
@@ -1031,6 +1081,7 @@ def _run_sim_vehicle(args) -> int:
         water=args.water,
         seed=args.seed,
         pwm=_deploy_pwm_config(args),
+        sonar=args.sonar,
     )
     cfg = SimServeConfig(
         site=args.site, sim=sim, duration_s=args.duration, trajectory=args.trajectory
@@ -1050,17 +1101,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# packages a plain install leaves out, and the extra that brings each (pyproject.toml)
+EXTRAS = {"torch": "train", "torchvision": "train", "onnxscript": "train"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         result = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
     except UivnavError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"error: `uivnav {args.command}` needs {exc.name}, which is not installed: "
+            f"pip install 'uivnav[{extra}]' (in a clone: pip install -e '.[{extra}]')",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader (`| head`) left: send what is still buffered nowhere (Python's recipe)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     return int(result or 0)
 
 

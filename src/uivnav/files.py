@@ -1,27 +1,93 @@
-"""Atomic file writes shared by every stage: write a temporary file beside, then rename."""
+"""Crash-safe file writes shared by every stage.
+
+Whole files are written to a temporary file beside and renamed over the target, so a reader sees
+the old file or the new one, never half of one. Append-only tables (frames.csv, labels.csv) are
+appended under an exclusive ``flock`` in one ``write`` and ``fsync``\\ ed, so a crash can at worst
+leave the last line torn.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from uivnav.errors import UivnavError
+
 
 def save_png(img: np.ndarray, path: str | Path) -> Path:
-    """Write ``img`` (uint8 H×W×3 / H×W, or uint16 H×W) as a PNG atomically."""
+    """Write ``img`` (uint8 H×W×3 / H×W, or uint16 H×W) as a PNG atomically.
+
+    What the pixels of a dataset's images mean is :mod:`uivnav.io.images`'s business."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    Image.fromarray(img).save(tmp, format="PNG")
-    os.replace(tmp, path)
+    try:
+        Image.fromarray(img).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise UivnavError(f"cannot write {str(path)!r} ({exc.strerror or exc})") from None
+    return path
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file beside, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise UivnavError(f"cannot write {str(path)!r} ({exc.strerror})") from None
     return path
 
 
 def write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically."""
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def append_locked(
+    path: str | Path, encode: Callable[[bytes], bytes], drop_torn: bool = False
+) -> os.stat_result:
+    """Append ``encode(first_line)`` to ``path`` under an exclusive lock, fsync'd.
+
+    ``encode`` gets the file's first line (its header; ``b""`` for a new or empty file) and
+    returns the bytes to append. A torn last line (no line end, from a crash) is ended with a
+    newline first, or cut off when ``drop_torn``. Returns the file's stat after writing.
+    """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise UivnavError(f"cannot write {str(path)!r} ({exc.strerror})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        size = os.fstat(fd).st_size
+        first, prefix = b"", b""
+        if size:
+            with open(path, "rb") as f:
+                first = f.readline().rstrip(b"\r\n")
+                f.seek(size - 1)
+                torn = f.read(1) != b"\n"
+            if torn and drop_torn:
+                with open(path, "rb") as f:
+                    data = f.read()
+                os.ftruncate(fd, data.rfind(b"\n") + 1)
+                if data.rfind(b"\n") < 0:
+                    first = b""
+            elif torn:
+                prefix = b"\n"
+        payload = prefix + encode(first)
+        written = 0
+        while written < len(payload):
+            written += os.write(fd, payload[written:])
+        os.fsync(fd)
+        return os.fstat(fd)
+    except OSError as exc:
+        raise UivnavError(f"cannot write {str(path)!r} ({exc.strerror})") from None
+    finally:
+        os.close(fd)  # closing releases the lock

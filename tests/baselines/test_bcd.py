@@ -45,7 +45,7 @@ def test_covers_the_small_site_safely(small_run):
     assert run.termination == "done"
     assert m["collisions"] == 0 and m["out_of_site"] == 0
     assert m["site_coverage"] >= 0.95
-    assert m["ooi_coverage"] >= 0.95
+    assert m["ooi_imaged_share"] >= 0.95
     assert controller.planner.skipped_lanes == 0
 
 

@@ -60,7 +60,7 @@ class FakeNavigator:
         self.calls = 0
         self.last_ir = None
 
-    def act(self, rgb):
+    def act(self, rgb, *, attitude=None):
         self.calls += 1
         if self.fail:
             raise RuntimeError("boom")
@@ -74,6 +74,7 @@ class FakeVehicle(DryRunVehicle):
     def __post_init__(self):
         super().__post_init__()
         self.hb_stopped_at = None
+        self.foreign_rc = ""
         self.timed_events = []
         self._lock = threading.Lock()
 
@@ -92,6 +93,7 @@ class FakeVehicle(DryRunVehicle):
             heartbeat_age_s=age if st.connected else math.inf,
             armed=st.armed,
             mode=st.mode,
+            foreign_rc=self.foreign_rc,
         )
 
 

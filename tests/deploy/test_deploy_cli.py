@@ -81,9 +81,65 @@ def test_sim_vehicle_cli_writes_trajectory(tmp_path, capsys, half_ooi_site):
     assert doc["site"] == "half" and doc["trajectory"] and not doc["trajectory"][-1]["armed"]
 
 
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
 def test_sim_vehicle_cli_bad_connection(capsys):
     assert main(["sim-vehicle", "--connection", "tcp:127.0.0.1:1"]) == 2
-    assert "must be udpout:, udpin: or tcpin:" in capsys.readouterr().err
+    assert "must start with one of udpout:, udpin:, tcpin:" in one_error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    "conn", ["udpout:127.0.0.1:99999", "udpin:127.0.0.1:99999", "udpin:0.0.0.0:70000"]
+)
+def test_sim_vehicle_cli_port_out_of_range(conn, capsys):
+    assert main(["sim-vehicle", "--connection", conn, "--frame-port", "0"]) == 2
+    assert "is out of range 1..65535" in one_error_line(capsys)
+
+
+def test_sim_vehicle_cli_unresolvable_host(capsys, half_ooi_site, tmp_path):
+    site = save_site(half_ooi_site, tmp_path / "half.yaml")
+    argv = ["sim-vehicle", "--site", str(site), "--frame-port", "0", "--duration", "5"]
+    assert main(argv + ["--connection", "udpout:nohost.invalid:1"]) == 2
+    assert "cannot resolve host 'nohost.invalid'" in one_error_line(capsys)
+
+
+def test_sim_vehicle_cli_never_exits_0_after_its_mavlink_thread_dies(
+    capsys, half_ooi_site, tmp_path, monkeypatch
+):
+    from uivnav.deploy.sim_vehicle import SimVehicle
+
+    def broken(self):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(SimVehicle, "_send_heartbeat", broken)
+    site = save_site(half_ooi_site, tmp_path / "half.yaml")
+    argv = ["sim-vehicle", "--site", str(site), "--frame-port", "0", "--duration", "20"]
+    argv += ["--connection", f"udpout:127.0.0.1:{free_port()}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()  # the start banner, then the error
+    assert err[1:] == ["error: sim-vehicle stopped: the MAVLink thread failed: RuntimeError: boom"]
+
+
+@pytest.mark.parametrize(
+    "vehicle, message",
+    [
+        ("mavlink:udpin:127.0.0.1:99999", "port 99999 is out of range 1..65535"),
+        ("mavlink:udpin:0.0.0.0:70000", "port 70000 is out of range 1..65535"),
+        ("mavlink:udpout:127.0.0.1:99999", "port 99999 is out of range 1..65535"),
+        ("mavlink:udpout:nohost.invalid:1", "cannot resolve host 'nohost.invalid'"),
+        ("mavlink:/dev/serial/by-id/usb-Not_Plugged_In-if00", "does not exist"),
+    ],
+)
+def test_deploy_bad_mavlink_links_are_one_line_errors(vehicle, message, tmp_path, capsys):
+    folder = images(tmp_path / "frames", 1)
+    argv = ["deploy", "--source", f"folder:{folder}", "--navigator", "hold", "--vehicle", vehicle]
+    assert main(argv + ["--connect-timeout", "0.5"]) == 2
+    assert message in one_error_line(capsys)
 
 
 def test_only_the_sim_vehicle_imports_the_simulator():

@@ -1,7 +1,9 @@
+import logging
 import os
 import signal
 import threading
 import time
+from unittest.mock import ANY
 
 import numpy as np
 import pytest
@@ -185,3 +187,73 @@ def test_recording_holds_every_tick_ir_and_pwm(tmp_path):
 def test_bad_loop_config(kwargs):
     with pytest.raises(UivnavError):
         LoopConfig(**kwargs)
+
+
+def test_failsafe_events_once_per_change_naming_every_cause(tmp_path):
+    """A stale frame, then a lost heartbeat on top: two events (not one per poll), and the
+    disarm names both causes; the recording holds the same few events."""
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+
+    def both():
+        src.freeze()
+        veh.stop_heartbeat()
+
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as rec:
+        events = Events()
+        cfg = LoopConfig(**{**FAST, "grace_s": 1.0})
+        loop = DeployLoop(src, nav, veh, cfg, [events, RecorderObserver(rec)])
+        threading.Timer(0.4, both).start()
+        summary = loop.run()
+    failsafe = [m for _, level, m in events.events if m.startswith("failsafe")]
+    assert len(failsafe) == 2, failsafe
+    assert failsafe[0].startswith("failsafe: camera frame is") and "heartbeat" not in failsafe[0]
+    assert failsafe[1].startswith("failsafe now: camera frame is")
+    assert "; vehicle heartbeat lost" in failsafe[1]
+    assert "camera frame is" in summary.reason and "vehicle heartbeat lost" in summary.reason
+    assert summary.failsafes == [failsafe[0][len("failsafe: ") : -len(" → neutral PWM")], ANY]
+    recorded = [e["message"] for e in read_recording(path)["/uivnav/event"]]
+    assert sum(m.startswith("failsafe") for m in recorded) == 2
+    assert_shutdown_clean(veh)
+
+
+def test_a_lost_heartbeat_is_reported_even_while_the_frame_is_stale():
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+
+    def both():
+        veh.stop_heartbeat()
+        src.freeze()
+
+    loop, summary, events = run_with(src, nav, veh, after=both, delay=0.3, grace_s=1.5)
+    assert "vehicle heartbeat lost" in summary.reason and "camera frame is" in summary.reason
+
+
+def test_another_ground_station_fails_safe_saying_so():
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+    what = "another ground station is overriding RC: RC channel 4 (yaw) reads 1700 µs"
+
+    def other_gcs():
+        veh.foreign_rc = what
+
+    loop, summary, events = run_with(src, nav, veh, after=other_gcs, delay=0.4)
+    assert summary.reason == f"failsafe: {what}"
+    assert f"failsafe: {what} → neutral PWM" in events.text()
+    assert_shutdown_clean(veh)
+
+
+def test_interrupt_counts_the_ticks_recorded():
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+    loop, summary, events = run_with(
+        src, nav, veh, after=lambda: os.kill(os.getpid(), signal.SIGINT), delay=0.7, grace_s=0.1
+    )
+    assert summary.reason == "interrupted"
+    assert summary.ticks == len(events.ticks) >= 3
+    assert f"run ended: interrupted after {summary.ticks} ticks" in events.text()
+
+
+def test_observed_events_are_not_logged_twice(caplog):
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+    with caplog.at_level(logging.INFO, logger="uivnav.deploy.loop"):
+        loop, summary, events = run_with(src, nav, veh, after=src.freeze)
+    assert "neutral PWM" in events.text()
+    assert not [r for r in caplog.records if r.levelno >= logging.INFO]

@@ -1,5 +1,10 @@
+import os
+import re
+import select
 import socket
+import threading
 import time
+import tty
 
 import pytest
 from deploy_fakes import free_port
@@ -7,9 +12,11 @@ from deploy_fakes import free_port
 from uivnav.actions import Action
 from uivnav.deploy.mavlink import (
     ARDUSUB_CHANNELS,
+    Link,
     MavlinkConfig,
     MavlinkVehicle,
     override_channels,
+    parse_link,
     release_channels,
 )
 from uivnav.deploy.pwm import PwmCommand, PwmConfig, action_to_pwm
@@ -102,3 +109,119 @@ def test_heartbeat_loss_is_seen(sim):
         time.sleep(1.6)
         assert veh.status().heartbeat_age_s > 1.5
         sim.cut_link(False)
+
+
+@pytest.mark.parametrize(
+    "conn, message",
+    [
+        ("udpin:127.0.0.1:99999", "port 99999 is out of range 1..65535"),
+        ("udpin:0.0.0.0:70000", "port 70000 is out of range 1..65535"),
+        ("udpout:127.0.0.1:99999", "port 99999 is out of range 1..65535"),
+        ("tcp:127.0.0.1:0", "port 0 is out of range 1..65535"),
+        ("udpin:127.0.0.1", "must be udpin:HOST:PORT"),
+        ("udpout:127.0.0.1:x", "must be udpout:HOST:PORT"),
+        ("udpout::14550", "needs a host to send to"),
+        ("/dev/ttyACM0,fast", "DEVICE[,BAUD]"),
+        ("/dev/", "DEVICE[,BAUD]"),
+    ],
+)
+def test_connection_strings_are_checked_before_anything_opens(conn, message):
+    with pytest.raises(UivnavError, match=re.escape(message)):
+        MavlinkConfig(connection=conn)
+
+
+def test_links_parse():
+    assert parse_link("udpin:0.0.0.0:14550") == Link(
+        "udpin:0.0.0.0:14550", "udpin", "0.0.0.0", 14550
+    )
+    serial_link = parse_link("/dev/serial/by-id/usb-ArduPilot_Pixhawk1-if00,57600")
+    assert serial_link.kind == "serial" and serial_link.baud == 57600
+    assert serial_link.device == "/dev/serial/by-id/usb-ArduPilot_Pixhawk1-if00"
+    assert parse_link("/dev/ttyACM0").baud == 115200
+    with pytest.raises(UivnavError, match="serial links are not supported here"):
+        parse_link("/dev/ttyACM0", kinds=("udpin",))
+
+
+def test_unresolvable_host_is_a_clear_error_before_connecting():
+    veh = MavlinkVehicle(MavlinkConfig("udpout:nohost.invalid:1", connect_timeout_s=0.5))
+    t0 = time.monotonic()
+    with pytest.raises(UivnavError, match="cannot resolve host 'nohost.invalid'"):
+        veh.connect()
+    assert time.monotonic() - t0 < 0.5  # up front, not after the heartbeat wait
+    assert not veh.status().connected
+
+
+@pytest.mark.parametrize("device", ["/dev/ttyACM0", "/dev/serial/by-id/usb-Not_Plugged_In-if00"])
+def test_missing_serial_device_is_a_one_line_error(device):
+    if os.path.exists(device):
+        pytest.skip(f"{device} exists on this machine")
+    veh = MavlinkVehicle(MavlinkConfig(device, connect_timeout_s=0.5))
+    with pytest.raises(UivnavError, match=f"serial device {re.escape(device)} does not exist"):
+        veh.connect()
+
+
+def test_serial_link_talks_to_an_autopilot_on_a_pty():
+    """A pseudo-terminal stands in for /dev/ttyACM0: pyserial opens its /dev/pts/N end, a fake
+    ArduSub writes HEARTBEATs into the other end and reads our GCS heartbeat back."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    pytest.importorskip("serial", reason="pyserial is a dependency of uivnav")
+    master, slave = os.openpty()
+    tty.setraw(slave)  # a serial line: no echo, no line editing
+    device = os.ttyname(slave)
+    stop = threading.Event()
+    got = []
+
+    class FdFile:
+        def write(self, buf):
+            os.write(master, buf)
+
+    def autopilot():
+        enc = mav.MAVLink(FdFile(), srcSystem=1, srcComponent=1)
+        parser = mav.MAVLink(None)
+        parser.robust_parsing = True
+        while not stop.is_set():
+            enc.heartbeat_send(mav.MAV_TYPE_SUBMARINE, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 65, 19, 3)
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                for msg in parser.parse_buffer(os.read(master, 4096)) or []:
+                    got.append(msg.get_type())
+
+    thread = threading.Thread(target=autopilot, daemon=True)
+    thread.start()
+    try:
+        veh = MavlinkVehicle(MavlinkConfig(f"{device},57600", connect_timeout_s=3.0))
+        with veh:
+            st = veh.status()
+            assert st.connected and st.mode == "MANUAL" and st.heartbeat_age_s < 1.0
+            deadline = time.monotonic() + 2.0
+            while "HEARTBEAT" not in got and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert "HEARTBEAT" in got  # our GCS heartbeat went out over the serial link
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        os.close(master)
+        os.close(slave)
+
+
+def test_foreign_rc_needs_to_persist_and_our_recent_commands_are_ours():
+    veh = MavlinkVehicle(MavlinkConfig(rc_grace_s=0.1, rc_settle_s=0.3))
+    veh._check_rc([1500, 1500, 1500, 1700, 1500, 1500, 1500, 1500])
+    assert veh.status().foreign_rc == ""  # not commanding: the pilot's business
+    veh.send_pwm(PwmCommand.neutral())
+    veh.send_pwm(PwmCommand(yaw=1700))
+    veh._check_rc(override_channels(PwmCommand.neutral()))  # the vehicle has not caught up
+    veh._check_rc(override_channels(PwmCommand(yaw=1700)))
+    assert veh.status().foreign_rc == ""
+    other = override_channels(PwmCommand(yaw=1700, surge=1300))
+    veh._check_rc(other)
+    assert veh.status().foreign_rc == ""  # one sample is no ground station yet
+    time.sleep(0.15)
+    veh._check_rc(other)
+    assert veh.status().foreign_rc == (
+        "another ground station is overriding RC: RC channel 5 (surge) reads 1300 µs, "
+        "we send 1500 µs"
+    )
+    veh.release()
+    assert veh.status().foreign_rc == ""

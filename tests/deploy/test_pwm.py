@@ -113,3 +113,15 @@ def test_every_action_stays_in_range(yaw, pitch, surge, heave, gain):
 def test_neutral():
     assert PwmCommand.neutral().is_neutral
     assert not action_to_pwm(HOLD, PwmConfig()).is_neutral
+
+
+def test_surge_command_scales_the_forward_channel():
+    from uivnav.actions import STOP, Action
+    from uivnav.deploy.pwm import PwmConfig, action_to_pwm
+
+    cfg = PwmConfig(gain_surge=200.0, surge_command=1.0)
+    assert action_to_pwm(Action(3, 3), cfg).surge == 1700
+    assert action_to_pwm(Action(3, 3, 0.5), cfg).surge == 1600
+    stopped = action_to_pwm(Action(0, 3, 0.0), cfg)
+    assert stopped.surge == 1500 and stopped.yaw > 1500  # turning in place
+    assert action_to_pwm(STOP, cfg).is_neutral

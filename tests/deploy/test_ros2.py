@@ -10,7 +10,7 @@ import pytest
 from deploy_fakes import FakeNavigator
 
 from uivnav.actions import Action
-from uivnav.deploy.ros2_node import ros2_import_error
+from uivnav.deploy.ros2_msgs import ros2_import_error
 
 REASON = ros2_import_error()
 pytestmark = [pytest.mark.ros2, pytest.mark.skipif(REASON is not None, reason=str(REASON))]
@@ -25,7 +25,7 @@ def loopback_ros(monkeypatch):
 def test_image_conversions():
     from sensor_msgs.msg import Image
 
-    from uivnav.deploy.ros2_node import image_to_rgb, rgb_to_image
+    from uivnav.deploy.ros2_msgs import image_to_rgb, rgb_to_image
     from uivnav.errors import UivnavError
 
     rgb = np.random.default_rng(0).integers(0, 256, (4, 5, 3), dtype=np.uint8)
@@ -49,7 +49,8 @@ def test_node_takes_frames_and_publishes_actions_ir_status():
     from std_msgs.msg import String, UInt8MultiArray
 
     from uivnav.deploy.loop import LoopConfig
-    from uivnav.deploy.ros2_node import Ros2Config, rgb_to_image, run_ros2
+    from uivnav.deploy.ros2_msgs import rgb_to_image
+    from uivnav.deploy.ros2_node import Ros2Config, run_ros2
 
     nav = FakeNavigator(Action(0, 5))
     loop = LoopConfig(mode=None, rate_hz=5.0, duration_s=4.0, frame_size=(32, 24), grace_s=0.2)

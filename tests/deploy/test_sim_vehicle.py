@@ -30,7 +30,7 @@ class TurnThenStraight:
     def __init__(self):
         self.actions = []
 
-    def act(self, rgb):
+    def act(self, rgb, *, attitude=None):
         assert rgb.shape == (24, 32, 3)
         action = Action(6, 3) if len(self.actions) < 3 else HOLD
         self.actions.append(action)

@@ -34,7 +34,7 @@ def world(tmp_path_factory):
 def result(world, tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "out"
     cfg = BenchmarkConfig(
-        worlds=[world], methods=["bcd", "bb"], seeds=2, budget_m=30.0, out=str(out),
+        worlds=[world], methods=["bcd", "bb", "bcd-full"], seeds=2, budget_m=30.0, out=str(out),
         workers=2, progress=False,
     )  # fmt: skip
     return out, run_benchmark(cfg)
@@ -42,11 +42,14 @@ def result(world, tmp_path_factory):
 
 def test_writes_every_file(result):
     out, _ = result
-    for name in ("metrics.csv", "summary.json", "report.md", "bars.png", "trajectories.png"):
+    for name in ("metrics.csv", "curves.csv", "summary.json", "report.md", "bars.png",
+                 "trajectories.png", "coverage.png"):  # fmt: skip
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "trajectories_tiny_reef.png").is_file()
     runs = sorted(p.name for p in (out / "runs").iterdir())
-    assert runs == [f"tiny_reef__{m}__s{s}.npz" for m in ("bb", "bcd") for s in (0, 1)]
+    assert runs == sorted(
+        f"tiny_reef__{m}__s{s}.npz" for m in ("bb", "bcd", "bcd-full") for s in (0, 1)
+    )
     with np.load(out / "runs" / "tiny_reef__bb__s0.npz") as npz:
         assert npz["poses"].shape[1] == 5 and npz["path"].shape[1] == 3
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".out.")]  # no temp left
@@ -61,14 +64,31 @@ def test_metrics_csv_has_one_row_a_run(result):
         ("bcd", 1),
         ("bb", 0),
         ("bb", 1),
+        ("bcd-full", 0),
+        ("bcd-full", 1),
     ]
-    bb = df[df.method == "bb"]
-    assert (bb.path_length_m >= 30.0).all() and (bb.path_length_m < 32.0).all()  # budget
-    assert (bb.termination == "budget").all()
-    bcd = df[df.method == "bcd"]
-    assert (bcd.termination == "done").all() and (bcd.collisions == 0).all()
-    assert (bcd.site_coverage >= 0.95).all()
-    assert bcd.budget_m.isna().all()  # BCD flies its whole plan
+    for method in ("bb", "bcd"):  # one budget for every method: BCD is cut at it
+        runs = df[df.method == method]
+        assert (runs.path_length_m >= 30.0).all() and (runs.path_length_m < 32.0).all(), method
+        assert (runs.termination == "budget").all() and (runs.budget_m == 30.0).all(), method
+    full = df[df.method == "bcd-full"]  # the reference row flies BCD's whole plan
+    assert (full.termination == "done").all() and (full.collisions == 0).all()
+    assert (full.site_coverage >= 0.95).all() and (full.ooi_imaged_share >= 0.95).all()
+    assert full.budget_m.isna().all() and (full.path_length_m > 60.0).all()
+    assert (full.distance_to_90_m <= full.path_length_m).all()
+
+
+def test_curves_csv_holds_every_run_rising_to_its_share(result):
+    out, _ = result
+    df = pd.read_csv(out / "metrics.csv")
+    curves = pd.read_csv(out / "curves.csv")
+    assert list(curves.columns) == ["site", "method", "seed", "distance_m", "ooi_imaged_share"]
+    for (method, seed), curve in curves.groupby(["method", "seed"]):
+        row = df[(df.method == method) & (df.seed == seed)].iloc[0]
+        assert (np.diff(curve.distance_m) <= 2.0 + 1e-3).all()  # sampled at least every 2 m
+        assert (np.diff(curve.ooi_imaged_share) >= 0).all()  # a curve never falls
+        assert curve.ooi_imaged_share.iloc[-1] == pytest.approx(row.ooi_imaged_share, abs=1e-4)
+        assert curve.distance_m.iloc[-1] == pytest.approx(row.path_length_m, abs=1e-3)
 
 
 def test_summary_and_report(result):
@@ -79,6 +99,7 @@ def test_summary_and_report(result):
     df = pd.read_csv(out / "metrics.csv")
     bb = df[df.method == "bb"]
     assert site["methods"]["bb"]["ooi_fraction"] == pytest.approx(bb.ooi_fraction.mean())
+    assert site["methods"]["bcd-full"]["flies_budget"] is False
     assert site["oyster_site"] and site["budget_m"] == 30.0
     head = summary["headline"]
     assert head["bcd"]["ooi_fraction_vs_bcd"] == pytest.approx(1.0)
@@ -107,14 +128,16 @@ def test_failure_midway_leaves_nothing(world, tmp_path, monkeypatch):
 
     monkeypatch.setattr(bench, "_fly_one", boom)
     out = tmp_path / "never"
-    with pytest.raises(RuntimeError):
+    with pytest.raises(UivnavError, match="5 of 5 tasks failed twice"):
         run_benchmark(BenchmarkConfig(worlds=[world], methods=["bcd"], out=str(out), workers=1,
                                       progress=False))  # fmt: skip
     assert list(tmp_path.iterdir()) == []
 
 
 def test_unknown_and_unavailable_methods_are_refused(world, tmp_path):
-    with pytest.raises(UivnavError, match=r"unknown method 'expertt'; available: bcd, bb"):
+    with pytest.raises(
+        UivnavError, match=r"unknown method 'expertt'; available: bcd, bcd-full, bb"
+    ):
         run_benchmark(BenchmarkConfig(worlds=[world], methods=["expertt"], out=str(tmp_path / "o")))
     register_method(MethodSpec("later", "plugged in later", "uivnav.nowhere:factory"))
     try:
@@ -168,6 +191,28 @@ def test_cli(world, tmp_path, capsys):
     assert main(["benchmark", "--world", world, "--budget-m", "-1"]) == 2
     err = capsys.readouterr().err
     assert "error: unknown scenario" in err and "error: budget_m" in err
+
+
+@pytest.mark.parametrize("bad", ["0", "-2", "nan", "inf"])
+def test_a_budget_that_is_not_a_positive_distance_is_one_line_and_exit_2(world, bad, capsys):
+    assert main(["benchmark", "--world", world, "--methods", "bb", "--budget-m", bad]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: budget_m must be a positive number") and "\n" not in err
+
+
+def test_a_site_without_ooi_scores_empty_shares(tmp_path):
+    c = Canvas(20.0, 12.0, 0.25)
+    site = c.site("bare", "oyster", StartPose(3.0, 6.0, 0.0, 4.0))
+    world = str(save_site(site, tmp_path / "bare.yaml"))
+    out = tmp_path / "bare_out"
+    summary = run_benchmark(BenchmarkConfig(worlds=[world], methods=["bb"], seeds=1,
+                                            budget_m=10.0, out=str(out), workers=1,
+                                            progress=False))  # fmt: skip
+    row = pd.read_csv(out / "metrics.csv").iloc[0]
+    assert np.isnan(row.ooi_imaged_share) and np.isnan(row.distance_to_50_m)
+    assert row.ooi_fraction == 0.0
+    assert summary["sites"]["bare"]["methods"]["bb"]["ooi_imaged_share"] is None
+    assert "| – |" in (out / "report.md").read_text()
 
 
 def test_generated_validation_sites_are_fixed_and_only_added_when_asked():

@@ -123,6 +123,24 @@ def test_corrupt_image_is_reported_and_server_keeps_running(tmp_path, make_datas
     assert len(problems) == 1 and problems[0].startswith("frame s0_f001: ir skipped")
 
 
+def test_no_file_outside_the_dataset_is_served(tmp_path, make_dataset):
+    ds = make_dataset(tmp_path / "ds", n=2)
+    secret = tmp_path / "outside" / "secret.png"
+    secret.parent.mkdir()
+    Image.new("RGB", (32, 24), (1, 2, 3)).save(secret)
+    frames = (ds / "frames.csv").read_text()
+    (ds / "frames.csv").write_text(frames.replace("s0_f001", "../../outside/secret"))
+    with pytest.raises(UivnavError, match=r"row 2, column frame_id: '\.\./\.\./outside/secret'"):
+        create_app(LabelServerConfig(ds, annotator="alice"))
+    (ds / "frames.csv").write_text(frames)
+    (ds / "rgb" / "s0_f001.png").unlink()
+    (ds / "rgb" / "s0_f001.png").symlink_to(secret)  # a link out of the folder
+    c = _client(ds)
+    r = c.get("/api/frames/1/rgb.png")
+    assert r.status_code == 422 and "outside the dataset folder" in r.json()["detail"]
+    assert c.get("/api/frames/0/rgb.png").status_code == 200
+
+
 def test_frames_with_missing_images_are_left_out_and_reported(dataset):
     (dataset / "seg" / "s0_f002.png").unlink()
     st = _client(dataset).get("/api/state").json()

@@ -5,7 +5,6 @@ import pytest
 from PIL import Image
 
 from uivnav.cli import main
-from uivnav.perception.infer import PerceptionBench, bench_perception
 
 
 def test_dataset_command(tmp_path, tiny_dataset):
@@ -72,24 +71,3 @@ def test_bad_inputs_exit_2(trained, tmp_path, capsys):
     assert main(["perception-eval", "--data", str(data), *bad]) == 2
     assert "expected a 'depth'" in capsys.readouterr().err
     assert main(["train-seg", "--data", str(data), "--widths", "a,b"]) == 2
-
-
-def test_bench_random_init_and_trained(trained):
-    _, out = trained
-    res = bench_perception(PerceptionBench(preset="tiny", width=32, height=24, frames=5, warmup=1))
-    assert res["weights"] == "random-init" and res["perception_ms"] > 0 and res["ir_ms"] > 0
-    assert res["perception_p90_ms"] >= res["perception_ms"] and "torch_eager_ms" in res
-    res = bench_perception(
-        PerceptionBench(str(out / "depth.pt"), str(out / "seg.onnx"), width=32, height=24,
-                        frames=5, warmup=1)
-    )  # fmt: skip
-    assert res["weights"]["depth"].endswith("depth.pt") and "torch_eager_ms" not in res
-
-
-def test_bench_command(tmp_path, capsys):
-    out = tmp_path / "bench.json"
-    argv = ["bench", "perception", "--json", str(out), "--preset", "tiny", "--frames", "5"]
-    assert main([*argv, "--warmup", "1", "--width", "32", "--height", "24", "--threads", "1"]) == 0
-    res = json.loads(out.read_text())
-    assert {"perception_ms", "perception_p90_ms", "ir_ms"} <= set(res)
-    assert res["weights"] == "random-init" and res["command"].startswith("uivnav bench perception")

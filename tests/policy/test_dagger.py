@@ -4,9 +4,9 @@ import pandas as pd
 import pytest
 
 from uivnav.errors import UivnavError
+from uivnav.io.frames import read_frames
 from uivnav.label.frames import open_dataset
 from uivnav.label.labels import label_table
-from uivnav.perception.dataset import read_frames_csv
 from uivnav.policy.dagger import COLLECT_STREAM, EVAL_STREAM, DaggerConfig, _Flyer, run_dagger
 from uivnav.policy.data import load_dataset
 from uivnav.sim.world import OBSTACLE
@@ -37,7 +37,7 @@ def test_one_tiny_round_end_to_end(tmp_path):
     # the aggregate is readable by the policy, label and perception readers alike
     assert len(load_dataset(rule_dataset, progress=False)) == before + added
     assert set(new["frame_id"]) <= set(open_dataset(rule_dataset, ("rgb", "ir")).frame_ids)
-    assert len(read_frames_csv(rule_dataset)) == len(frames)
+    assert len(read_frames(rule_dataset)) == len(frames)
     table = pd.read_csv(tmp_path / "dg" / "dagger.csv")
     assert list(table["round"]) == [0, 1] and "eval_ooi_fraction" in table
     assert json.loads((tmp_path / "dg" / "dagger.json").read_text())["config"]["rounds"] == 1

@@ -9,8 +9,9 @@ from uivnav.actions import HOLD, Action
 from uivnav.errors import UivnavError
 from uivnav.perception.infer import Perception
 from uivnav.perception.ir import segdepth
+from uivnav.policy.controllers import NavigatorController
 from uivnav.policy.model import PolicyConfig, PolicyMeta, PolicyNet
-from uivnav.policy.navigator import Navigator, NavigatorController
+from uivnav.policy.navigator import Navigator
 from uivnav.policy.onnx_policy import PolicySession, export_onnx
 from uivnav.sim.controller import Observation
 from uivnav.sim.vehicle import Pose, VehicleConfig
@@ -202,19 +203,3 @@ def test_benchmark_methods_fly_the_shipped_models(shipped_dir, tmp_path):
         assert ctrl.name == name and ctrl.needs_frames
         ctrl.reset(site, obs.pose, VehicleConfig(), np.random.default_rng(0))
         assert isinstance(ctrl.act(obs), Action) and ctrl.navigator.bad_frames == 0
-
-
-def test_pipeline_bench_reports_the_contract_keys(tmp_path):
-    from uivnav.policy.navigator import PipelineBench, bench_pipeline
-
-    cfg = PipelineBench(
-        backbones=("default", "small_cnn"), frames=3, warmup=1, threads=1, width=W, height=H,
-        perception_preset="tiny", models_dir=str(tmp_path), progress=False,
-    )  # fmt: skip
-    res = bench_pipeline(cfg)
-    for key in ("pipeline_ms", "pipeline_p90_ms", "pipeline_hz", "perception_ms"):
-        assert res[key] > 0, key
-    assert res["weights"].startswith("random-init") and res["default_backbone"] == "small_cnn"
-    assert res["by_backbone"]["small_cnn"]["policy_ms"] > 0
-    with pytest.raises(UivnavError, match="vgg"):
-        PipelineBench(backbones=("vgg",))

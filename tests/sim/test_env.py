@@ -32,7 +32,12 @@ def test_registered_id_builds_the_env(half_ooi_site):
     obs, info = env.reset(seed=0)
     assert obs["rgb"].shape == (24, 32, 3) and obs["depth"].dtype == np.float32
     assert set(info) >= {"pose", "collided", "out_of_site", "distance_m", "metrics"}
-    assert set(info["metrics"]) >= {"path_length_m", "ooi_distance_m", "ooi_coverage", "collisions"}
+    assert set(info["metrics"]) >= {
+        "path_length_m",
+        "ooi_distance_m",
+        "ooi_imaged_share",
+        "collisions",
+    }
 
 
 def _rollout(env, seed, actions):

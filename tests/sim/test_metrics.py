@@ -57,7 +57,7 @@ def test_events_are_counted(half_ooi_site):
     acc.add(_result([(2.0, 1.0), (3.0, 1.0)], out=True))
     m = acc.summary()
     assert (m["collisions"], m["out_of_site"], m["steps"]) == (1, 1, 2)
-    assert m["ooi_fraction"] == 0.0
+    assert m["ooi_fraction"] is None  # a run that collided has no OOI fraction
 
 
 def test_empty_run_has_zero_metrics(half_ooi_site):
@@ -109,7 +109,7 @@ def test_ooi_and_site_coverage_count_their_own_cells():
     acc.look(Pose(12.1, 10.1, 2.0))  # sees x in [10.1, 14.1]: only OOI cells
     m = acc.summary()
     n_seen = int(acc.seen.sum())
-    assert m["ooi_coverage"] == pytest.approx(n_seen / (classes == OOI).sum())
+    assert m["ooi_imaged_share"] == pytest.approx(n_seen / (classes == OOI).sum())
     assert m["site_coverage"] == pytest.approx(n_seen / (classes != OBSTACLE).sum())
 
 
@@ -134,3 +134,71 @@ def test_in_view_optical_axis():
 def test_bad_usable_range(half_ooi_site):
     with pytest.raises(UivnavError, match="usable_range_m"):
         MetricsAccumulator(half_ooi_site, usable_range_m=0.0)
+
+
+def test_ooi_fraction_is_taken_over_the_budget_when_the_flight_is_shorter(half_ooi_site):
+    acc = MetricsAccumulator(half_ooi_site, budget_m=12.0)
+    acc.add(_result([(1.0, 6.0), (4.0, 6.0)]))  # 3 m, all over OOI
+    assert acc.summary()["ooi_fraction"] == pytest.approx(3.0 / 12.0)
+    acc.add(_result([(4.0, 6.0), (4.0, 5.5), (4.0, 2.0)]))  # 4 m more, 1 m over OOI (y ≥ 5)
+    acc.add(_result([(4.0, 2.0), (10.0, 2.0)]))  # 6 m over sand: 13 m flown > budget
+    assert acc.summary()["ooi_fraction"] == pytest.approx(4.0 / 13.0)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_bad_budget_is_refused(half_ooi_site, bad):
+    with pytest.raises(UivnavError, match="budget_m must be a positive number"):
+        MetricsAccumulator(half_ooi_site, budget_m=bad)
+
+
+def test_a_wall_hides_the_ooi_behind_it():
+    classes = np.zeros((40, 80), np.uint8)
+    classes[:, 60:] = OOI  # OOI east of x = 30 m
+    site = SiteMap("walled", classes, 0.5, obstacle_height_m=8.0, start=StartPose(5.0, 10.0))
+    open_view = MetricsAccumulator(site)
+    open_view.look(Pose(24.0, 10.0, 3.0, 0.0, 0.0))  # looking east at the OOI from 6 m
+    assert open_view.summary()["ooi_imaged_share"] > 0.02
+    walled = classes.copy()
+    walled[:, 54:56] = OBSTACLE  # a wall at x = 27–28 m, 8 m tall, between camera and OOI
+    hidden = MetricsAccumulator(SiteMap("walled", walled, 0.5, start=StartPose(5.0, 10.0)))
+    hidden.look(Pose(24.0, 10.0, 3.0, 0.0, 0.0))
+    assert hidden.summary()["ooi_imaged_share"] == 0.0
+    assert hidden.seen[:, 40:54].any()  # the sand before the wall is still seen
+
+
+def test_a_site_without_ooi_has_empty_shares_not_a_division_by_zero():
+    acc = MetricsAccumulator(_flat_site())
+    acc.add(_result([(5.0, 5.0), (8.0, 5.0)]))
+    m = acc.summary()
+    assert m["ooi_imaged_share"] is None and m["distance_to_50_m"] is None
+    assert m["ooi_fraction"] == 0.0 and m["site_coverage"] > 0.0
+
+
+def test_curve_never_falls_and_milestones_are_where_it_first_crosses(half_ooi_site):
+    acc = MetricsAccumulator(half_ooi_site)
+    acc.look(Pose(1.0, 1.0, 3.0, 0.0, 0.0))
+    for k in range(1, 40):  # a lawnmower over the 20 m × 10 m site, turning at the ends
+        y = 1.0 + 2.0 * (k // 10)
+        x = 1.0 + 1.8 * (k % 10) if (k // 10) % 2 == 0 else 17.2 - 1.8 * (k % 10)
+        last = acc._curve[-1][0]
+        acc.add(_result([(x - 0.1, y), (x, y)], heading=0.0 if (k // 10) % 2 == 0 else math.pi))
+        assert acc.path_length_m == pytest.approx(last + 0.1)
+    curve = acc.curve
+    assert (np.diff(curve[:, 1]) >= 0).all() and curve[-1, 1] == acc.summary()["ooi_imaged_share"]
+    m = acc.summary()
+    for p in (50, 80, 90):
+        d = m[f"distance_to_{p}_m"]
+        if d is None:
+            assert curve[-1, 1] < p / 100
+        else:
+            first = curve[np.argmax(curve[:, 1] >= p / 100), 0]
+            assert d == pytest.approx(first)
+    assert m["distance_to_50_m"] is not None
+
+
+def test_distance_outside_the_map_is_measured(half_ooi_site):
+    acc = MetricsAccumulator(half_ooi_site)
+    acc.add(_result([(18.0, 5.0), (23.0, 5.0)], out=True))  # the site is 20 m wide
+    m = acc.summary()
+    assert m["outside_m"] == pytest.approx(3.0) and m["path_length_m"] == pytest.approx(5.0)
+    assert m["ooi_distance_m"] == pytest.approx(2.0)  # beyond the map is sand

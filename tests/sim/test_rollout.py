@@ -39,15 +39,24 @@ class Watcher(Scripted):
     needs_frames = True
 
 
-def test_flies_until_it_leaves_the_site(half_ooi_site):
+def test_a_run_that_flies_straight_out_of_the_map_is_scored_over_its_budget(half_ooi_site):
     site = half_ooi_site.with_start(StartPose(2.0, 6.0, 0.0, 5.0))
-    run = fly(site, Scripted())  # east from x = 2 on a 20 m wide site, over the OOI half
-    assert run.termination == "out_of_site"
-    assert run.metrics["out_of_site"] == 1 and run.metrics["collisions"] == 0
-    assert run.steps == len(run.poses) - 1 == run.metrics["steps"] == 18
-    assert run.metrics["path_length_m"] == pytest.approx(run.path[-1, 0] - 2.0)
-    assert run.actions.shape == (18, 2) and (run.actions == 3).all()
-    assert run.metrics["ooi_fraction"] == pytest.approx(1.0)
+    run = fly(site, Scripted(), budget_m=100.0)  # east from x = 2 on a 20 m wide site
+    assert run.termination == "lost"  # more than 20 m beyond the map
+    assert run.metrics["collisions"] == 0 and run.metrics["out_of_site"] > 0
+    assert run.poses[-1, 0] > site.width_m + 20.0 and run.poses[-2, 0] <= site.width_m + 20.0
+    flown = run.metrics["path_length_m"]
+    assert flown == pytest.approx(run.path[-1, 0] - 2.0) and flown < 100.0
+    assert run.metrics["outside_m"] == pytest.approx(run.path[-1, 0] - site.width_m)
+    assert run.metrics["ooi_fraction"] == pytest.approx(18.0 / 100.0)  # over the budget
+    assert run.curve[-1, 0] == 100.0 and run.curve[-1, 1] == run.curve[-2, 1]  # flat to budget
+    assert run.actions.shape == (run.steps, 2) and (run.actions == 3).all()
+
+
+@pytest.mark.parametrize("bad", [0.0, -3.0, float("nan"), float("inf")])
+def test_bad_budgets_are_refused(half_ooi_site, bad):
+    with pytest.raises(UivnavError, match="budget_m must be a positive number"):
+        fly(half_ooi_site, Scripted(), budget_m=bad)
 
 
 def test_budget_stops_the_run(half_ooi_site):

@@ -48,10 +48,13 @@ def test_seabed_collision_when_diving(half_ooi_site):
     assert r.collided
 
 
-def test_leaving_the_site_is_reported(half_ooi_site):
+def test_leaving_the_site_is_reported_and_the_vehicle_flies_on_over_sand(half_ooi_site):
     r = step(half_ooi_site, Pose(19.6, 7.0, 5.0, 0.0, 0.0), Action(3, 3), CFG)
     assert r.out_of_site and not r.collided
-    assert r.pose.x < half_ooi_site.width_m
+    assert r.pose.x == pytest.approx(19.6 + CFG.step_length_m)  # no stop at the map edge
+    ground = half_ooi_site.relief[half_ooi_site.cell(19.9, 7.0)]
+    assert half_ooi_site.surface_height(30.0, 7.0) == pytest.approx(ground)  # sand out there
+    assert half_ooi_site.class_at(30.0, 7.0) == 0 and half_ooi_site.class_at(19.9, 7.0) == 1
 
 
 def test_step_is_deterministic(half_ooi_site):

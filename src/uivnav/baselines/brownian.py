@@ -164,7 +164,7 @@ class BrownianBridgeController(WaypointFollower):
             if sim.done():
                 break
             result = step(self.prior, pose, action, self.vehicle)
-            if result.collided or result.out_of_site:
+            if result.collided or result.out_of_site:  # its waypoints stay on the map
                 return flown, None
             for x, y in result.path[::5, :2]:
                 need = min(margin, start_clear + math.hypot(x - start[0], y - start[1]))

@@ -10,9 +10,11 @@ first frame and check its size (wrong → UivnavError), and only then set the mo
 Between ticks the loop polls at ``poll_hz`` so failsafes act at once, not at the next tick:
 
 - a frame older than ``frame_timeout_s`` (frozen or missing camera), a vehicle heartbeat older
-  than ``heartbeat_timeout_s``, a Navigator that raises, a source or link error → neutral PWM
-  (1500 µs) at once and a message; commands resume if the fault clears, and if it lasts
-  ``grace_s`` the vehicle is disarmed and the run ends;
+  than ``heartbeat_timeout_s``, another ground station's RC override in effect, a Navigator
+  that raises, a source or link error → neutral PWM (1500 µs) at once and a message; commands
+  resume if the fault clears, and if it lasts ``grace_s`` the vehicle is disarmed and the run
+  ends. Causes are tracked as a set of kinds: one event when the set changes (naming every
+  active cause), none while it stays the same;
 - Ctrl-C (SIGINT), SIGTERM or :meth:`DeployLoop.request_stop` → neutral at once, disarm after
   ``grace_s`` (a second Ctrl-C disarms at once).
 
@@ -37,6 +39,7 @@ from uivnav.deploy.pwm import PwmCommand, PwmConfig, action_to_pwm
 from uivnav.deploy.sources import FrameSource, conform_frame
 from uivnav.deploy.vehicle import VehicleInterface
 from uivnav.errors import UivnavError
+from uivnav.sensors import Attitude
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +48,7 @@ DEFAULT_FRAME_SIZE = (160, 120)  # DESIGN.md camera; used when the navigator doe
 
 
 class NavigatorLike(Protocol):
-    def act(self, rgb: np.ndarray) -> Action: ...
+    def act(self, rgb: np.ndarray, *, attitude: Attitude | None = None) -> Action: ...
 
 
 class HoldNavigator:
@@ -54,7 +57,7 @@ class HoldNavigator:
 
     last_ir = None
 
-    def act(self, rgb: np.ndarray) -> Action:
+    def act(self, rgb: np.ndarray, *, attitude: Attitude | None = None) -> Action:
         return HOLD
 
 
@@ -117,6 +120,9 @@ class TickRecord:
     mode: str
     attitude: tuple | None
     latency_s: float = 0.0
+    memory: dict | None = None  # the survey memory: dead-reckoned x, y (m), heading, cells
+    surge: float | None = None  # the action's surge command (fraction of cruise speed)
+    shield: dict | None = None  # the safety layer: state, interventions, clearance_m, sensors
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -180,6 +186,43 @@ class StatusLine:
         self.stream.flush()
 
 
+def reported_attitude(attitude: tuple | None) -> Attitude | None:
+    """ArduSub's ATTITUDE (roll, pitch, yaw; NED, yaw clockwise from north) as the heading
+    (CCW from east) and pitch the survey memory dead-reckons with; None when not reported."""
+    if attitude is None:
+        return None
+    _, pitch, yaw = attitude
+    return Attitude(math.pi / 2 - float(yaw), float(pitch))
+
+
+def memory_state(navigator) -> dict | None:
+    """What the Navigator's survey memory holds now, for the recording (None: no memory)."""
+    memory = getattr(navigator, "memory", None)
+    if memory is None:
+        return None
+    dr = memory.dr
+    return {
+        "x_m": dr.x,
+        "y_m": dr.y,
+        "heading_rad": dr.heading,
+        "imaged_cells": memory.imaged_cells,
+        "attitude_missing": memory.attitude_missing,
+    }
+
+
+def shield_status(navigator) -> dict | None:
+    """The navigator's safety layer this tick (None without one), for the recording."""
+    shield = getattr(navigator, "shield", None)
+    if shield is None:
+        return None
+    return {
+        "state": shield.state,
+        "interventions": shield.interventions,
+        "clearance_m": shield.last_clearance,
+        "sensors": shield.sensors,
+    }
+
+
 def navigator_frame_size(navigator) -> tuple[int, int]:
     """(width, height) the navigator expects: its ``camera`` if it has one, else 160×120."""
     cam = getattr(navigator, "camera", None)
@@ -198,8 +241,10 @@ class DeployLoop:
         vehicle: VehicleInterface,
         config: LoopConfig | None = None,
         observers: list[Observer] | tuple = (),
+        sonar=None,
     ) -> None:
         self.source, self.navigator, self.vehicle = source, navigator, vehicle
+        self.sonar = sonar  # anything with read() -> metres, inf or None (uivnav.deploy.ping)
         self.config = config or LoopConfig()
         self.observers = list(observers)
         self.frame_size = self.config.frame_size or navigator_frame_size(navigator)
@@ -207,6 +252,9 @@ class DeployLoop:
         self._stop_event = threading.Event()
         self._t0 = time.monotonic()
         self._commanding = False
+        self._ticks = 0
+        self._active: dict[str, str] = {}  # failsafe cause kind → its latest message
+        self._fault_since = 0.0
         self.sent: list[tuple[float, PwmCommand]] = []
         self.failsafes: list[str] = []
 
@@ -219,7 +267,7 @@ class DeployLoop:
     def run(self) -> RunSummary:
         cfg = self.config
         self._t0 = time.monotonic()
-        ticks = 0
+        self._ticks = 0
         reason = "done"
         self.vehicle.connect()  # unreachable → UivnavError, nothing armed
         try:
@@ -229,9 +277,12 @@ class DeployLoop:
                     conform_frame(rgb, *self.frame_size, cfg.resize)  # wrong size: error, unarmed
                     self._commanding = True
                     self._prepare_vehicle()
+                    if getattr(self.navigator, "shield", None) is not None:
+                        uses = "camera+sonar" if self.sonar is not None else "camera only"
+                        self._event("info", f"safety layer on: {uses}")
                     if callable(getattr(self.navigator, "reset", None)):
                         self.navigator.reset()  # a new run: no smoothing state carried over
-                    ticks, reason = self._control()
+                    reason = self._control()
                 except KeyboardInterrupt:
                     reason = self._stop_reason or "interrupted"
                     self._neutral(f"{reason}: neutral now, disarming after {cfg.grace_s:g} s")
@@ -243,6 +294,7 @@ class DeployLoop:
             if self._commanding and not cfg.dry_run:
                 self.vehicle.safe_shutdown()  # neutral, disarm if armed, release the override
             self.vehicle.disconnect()
+        ticks = self._ticks  # counted as they are recorded, so an interrupt reports them too
         summary = RunSummary(
             reason, ticks, len(self.sent), list(self.failsafes), time.monotonic() - self._t0
         )
@@ -279,74 +331,93 @@ class DeployLoop:
         self.vehicle.arm()
         self._event("info", f"armed in {cfg.mode or st.mode}; running at {cfg.rate_hz:g} Hz")
 
-    def _control(self) -> tuple[int, str]:
+    def _control(self) -> str:
         cfg = self.config
         installed = self._install_sigterm()
-        tick = 0
         next_tick = time.monotonic()
-        fault: str | None = None
-        fault_since = 0.0
-        tick_error: str | None = None
+        tick_error: tuple[str, str] | None = None
         try:
             while True:
                 now = time.monotonic()
                 if self._stop_event.is_set():
                     raise KeyboardInterrupt
-                if cfg.max_ticks is not None and tick >= cfg.max_ticks and now >= next_tick:
-                    return tick, "done"  # the last command has had its full period
+                if cfg.max_ticks is not None and self._ticks >= cfg.max_ticks and now >= next_tick:
+                    return "done"  # the last command has had its full period
                 if cfg.duration_s is not None and now - self._t0 >= cfg.duration_s:
-                    return tick, "done"
+                    return "done"
                 frame, source_fault = self._read()
                 if self.source.finished:
-                    return tick, "source ended"
+                    return "source ended"
                 status = self.vehicle.status()
-                current = source_fault or self._check(now, frame, status) or tick_error
-                if current and not fault:
-                    fault, fault_since = current, now
-                    self._neutral(f"failsafe: {current} → neutral PWM")
-                    self.failsafes.append(current)
-                elif current and fault and current != fault:
-                    fault = current
-                    self._event("warning", f"failsafe continues: {current}")
-                elif not current and fault:
-                    self._event("info", f"recovered from: {fault}")
-                    fault = None
-                if fault and now - fault_since >= cfg.grace_s:
-                    self._event("error", f"{fault} for {cfg.grace_s:g} s: disarming")
+                causes = self._causes(now, frame, status, source_fault)
+                self._update_causes(now, {**causes, **dict([tick_error] if tick_error else [])})
+                if self._active and now - self._fault_since >= cfg.grace_s:
+                    what = self._describe(self._active)
+                    self._event("error", f"{what} for {cfg.grace_s:g} s: disarming")
                     self._disarm()
-                    return tick, f"failsafe: {fault}"
+                    return f"failsafe: {what}"
                 if now >= next_tick:
                     next_tick = max(next_tick + cfg.period_s, now)
-                    tick_error = self._tick(tick, now, frame, status, fault, tick_error)
-                    if tick_error and not fault:
-                        fault, fault_since = tick_error, now
-                        self.failsafes.append(tick_error)
-                    tick += 1
+                    tick_error = self._tick(self._ticks, now, frame, status, causes)
+                    self._ticks += 1
+                    if tick_error:
+                        self._update_causes(now, {**causes, tick_error[0]: tick_error[1]})
                 wait = min(next_tick, time.monotonic() + 1.0 / cfg.poll_hz) - time.monotonic()
                 self._stop_event.wait(max(0.0, wait))
         finally:
             if installed is not None:
                 signal.signal(signal.SIGTERM, installed)
 
-    def _tick(self, tick, now, frame, status, fault, tick_error) -> str | None:
-        """One control tick. Returns the Navigator / link error text, or None when it acted."""
+    @staticmethod
+    def _describe(causes: dict[str, str]) -> str:
+        return "; ".join(causes.values())
+
+    def _update_causes(self, now: float, current: dict[str, str]) -> None:
+        """One event per change of the set of active cause kinds (not of their wording)."""
+        before = self._active
+        if current.keys() != before.keys():
+            what = self._describe(current)
+            if current and not before:
+                self._fault_since = now
+                self._neutral(f"failsafe: {what} → neutral PWM")
+                self.failsafes.append(what)
+                if getattr(self.navigator, "memory", None) is not None:
+                    self.navigator.reset()  # where the vehicle went meanwhile is unknown
+                    self._event("warning", "survey memory reset after the failsafe")
+            elif current:
+                cleared = [k for k in before if k not in current]
+                if any(k not in before for k in current):
+                    self.failsafes.append(what)
+                gone = f" (cleared: {', '.join(cleared)})" if cleared else ""
+                self._neutral(f"failsafe now: {what}{gone}")
+            else:
+                self._event("info", f"recovered from: {self._describe(before)}")
+        self._active = current
+
+    def _tick(self, tick, now, frame, status, causes) -> tuple[str, str] | None:
+        """One control tick. Returns the (kind, message) of a Navigator / link error, if any.
+
+        The Navigator runs unless a cause other than its own or the link's is active (a
+        tick is how those recover)."""
         cfg = self.config
         action: Action | None = None
         ir = None
         rgb = None
-        error = tick_error
+        error = None
         t_start = time.monotonic()
-        if frame is not None and (fault is None or fault == tick_error):
+        if frame is not None and not causes:
             try:
                 rgb = conform_frame(frame[1], *self.frame_size, cfg.resize)
-                action = self.navigator.act(rgb)
+                extra = {} if self.sonar is None else {"sonar_m": self.sonar.read()}
+                action = self.navigator.act(
+                    rgb, attitude=reported_attitude(status.attitude), **extra
+                )
                 if not isinstance(action, Action):
                     raise UivnavError(f"navigator returned {action!r}, not an Action")
                 ir = getattr(self.navigator, "last_ir", None)
-                error = None
             except Exception as exc:  # any navigator failure must end in neutral
-                error = f"navigator error: {type(exc).__name__}: {exc}"
-                self._neutral(f"failsafe: {error} → neutral PWM")
+                error = ("navigator", f"navigator error: {type(exc).__name__}: {exc}")
+                self._neutral_quiet()
                 action = None
         if action is not None:
             pwm = action_to_pwm(action, cfg.pwm)
@@ -354,8 +425,8 @@ class DeployLoop:
                 self._send(pwm)
                 state = "dry-run" if cfg.dry_run else "running"
             except Exception as exc:  # a broken link is a failsafe, not a crash
-                error = f"vehicle link error: {type(exc).__name__}: {exc}"
-                self._neutral(f"failsafe: {error} → neutral PWM")
+                error = ("vehicle link", f"vehicle link error: {type(exc).__name__}: {exc}")
+                self._neutral_quiet()
                 pwm, state = PwmCommand.neutral(), "failsafe"
         else:
             pwm = PwmCommand.neutral()
@@ -375,6 +446,9 @@ class DeployLoop:
             mode=status.mode,
             attitude=status.attitude,
             latency_s=time.monotonic() - t_start,
+            memory=memory_state(self.navigator),
+            surge=None if action is None else float(action.surge),
+            shield=shield_status(self.navigator),
         )
         for obs in self.observers:
             obs.on_tick(record, rgb, ir)
@@ -387,19 +461,26 @@ class DeployLoop:
         except Exception as exc:  # a broken camera is a failsafe, not a crash
             return None, f"frame source error: {exc}"
 
-    def _check(self, now: float, frame, status) -> str | None:
+    def _causes(self, now: float, frame, status, source_fault: str | None) -> dict[str, str]:
+        """Every active failsafe cause this poll, by kind (a stale frame hides nothing)."""
         cfg = self.config
-        if frame is None:
-            return "no camera frame"
-        age = now - frame[0]
-        if age > cfg.frame_timeout_s:
-            return f"camera frame is {age:.2f} s old (timeout {cfg.frame_timeout_s:g} s)"
+        causes: dict[str, str] = {}
+        if source_fault:
+            causes["frame source"] = source_fault
+        elif frame is None:
+            causes["camera"] = "no camera frame"
+        elif now - frame[0] > cfg.frame_timeout_s:
+            causes["camera"] = (
+                f"camera frame is {now - frame[0]:.2f} s old (timeout {cfg.frame_timeout_s:g} s)"
+            )
         if not cfg.dry_run and status.heartbeat_age_s > cfg.heartbeat_timeout_s:
-            return (
+            causes["heartbeat"] = (
                 f"vehicle heartbeat lost ({status.heartbeat_age_s:.1f} s, "
                 f"timeout {cfg.heartbeat_timeout_s:g} s)"
             )
-        return None
+        if not cfg.dry_run and status.foreign_rc:
+            causes["foreign RC"] = status.foreign_rc
+        return causes
 
     def _send(self, pwm: PwmCommand) -> None:
         self.sent.append((time.monotonic(), pwm))
@@ -442,7 +523,9 @@ class DeployLoop:
         return signal.signal(signal.SIGTERM, handler)
 
     def _event(self, level: str, message: str) -> None:
-        log.log(_LEVELS.get(level, logging.INFO), message)
+        # observers (the status line, the recording) are where events show; the log repeats
+        # them only when nobody observes, so a terminal never prints one twice
+        log.log(logging.DEBUG if self.observers else _LEVELS.get(level, logging.INFO), message)
         for obs in self.observers:
             obs.on_event(level, message)
 
@@ -464,8 +547,13 @@ class DeployConfig:
     status_line: bool = True
     connect_timeout_s: float = 10.0
     loop: LoopConfig = field(default_factory=LoopConfig)
+    sonar: str | None = None  # udp:HOST:PORT or serial:DEVICE[:BAUD] (uivnav.deploy.ping)
 
     def __post_init__(self) -> None:
+        if self.sonar is not None:
+            from uivnav.deploy.ping import PingConfig
+
+            PingConfig(self.sonar)
         if self.navigator not in NAVIGATORS:
             raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {self.navigator!r}")
         if not (self.vehicle == "dry-run" or self.vehicle.startswith("mavlink:")):
@@ -501,7 +589,10 @@ def make_navigator(name: str):
             from uivnav.policy.navigator import Navigator
         except ImportError as exc:
             raise UivnavError(f"the Navigator is not available ({exc})") from None
-        return Navigator.default()
+        from uivnav.perception.memory import SurveyMemory
+        from uivnav.policy.shield import Shield
+
+        return Navigator.default(memory=SurveyMemory(), shield=Shield())  # + the safety layer
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
 
@@ -520,4 +611,9 @@ def deploy(cfg: DeployConfig) -> RunSummary:
         if cfg.record:
             rec = stack.enter_context(Recorder(cfg.record, record_camera=cfg.record_camera))
             observers.append(RecorderObserver(rec))
-        return DeployLoop(source, navigator, vehicle, cfg.loop, observers).run()
+        sonar = None
+        if cfg.sonar is not None:
+            from uivnav.deploy.ping import PingConfig, PingSonar
+
+            sonar = stack.enter_context(PingSonar(PingConfig(cfg.sonar)))
+        return DeployLoop(source, navigator, vehicle, cfg.loop, observers, sonar).run()

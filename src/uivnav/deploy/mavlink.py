@@ -18,15 +18,29 @@ FS_PILOT_TIMEOUT without any), and our own GCS heartbeat goes out at ``gcs_heart
 from one I/O thread that also reads the vehicle's HEARTBEAT, ATTITUDE and LOCAL_POSITION_NED.
 BlueOS forwards MAVLink to the topside on UDP 14550 by default, hence the default connection
 ``udpin:0.0.0.0:14550`` (add a BlueOS endpoint on another port to run alongside QGC).
+
+Connections are checked before anything opens (:func:`parse_link`, :func:`open_link`): network
+links need ``HOST:PORT`` with a port in 1..65535, and the host of an outgoing link (``udpout:``,
+``tcp:``) is resolved up front; serial links are a device path (``/dev/ttyACM0``,
+``/dev/serial/by-id/…``, ``COM3`` on Windows) with an optional ``,BAUD`` (default 115200), opened
+with pyserial, and a missing device is a one-line error.
+
+Another ground station (QGC, a second script) overriding RC at the same time as we do is
+noticed: ArduSub reports the RC input it acts on in RC_CHANNELS, and when our axes there differ
+from every override we sent in the last ``rc_settle_s`` by more than ``rc_tolerance_us`` for
+longer than ``rc_grace_s``, :attr:`VehicleStatus.foreign_rc` says so and the deploy loop fails
+safe.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 from uivnav.deploy.pwm import PWM_NEUTRAL, PwmCommand
@@ -43,7 +57,98 @@ N_OVERRIDE_CHANNELS = 8
 _CMD_ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM
 _CMD_SET_MODE = 176  # MAV_CMD_DO_SET_MODE
 _ACK_OK = (0, 5)  # MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS
-CONNECTION_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "COM")
+NETWORK_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
+"""pymavlink's network link kinds; ``udp:`` is its legacy name of ``udpin:`` (it binds)."""
+OUTGOING_KINDS = ("udpout", "tcp")
+CONNECTION_PREFIXES = tuple(f"{k}:" for k in NETWORK_KINDS) + ("/dev/", "COM")
+DEFAULT_BAUD = 115200
+
+
+@dataclass(frozen=True)
+class Link:
+    """One parsed MAVLink connection: ``kind`` is a network kind or ``serial``."""
+
+    spec: str
+    kind: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = DEFAULT_BAUD
+
+    @property
+    def pymavlink_device(self) -> str:
+        """The device string pymavlink's ``mavlink_connection`` takes."""
+        return self.device if self.kind == "serial" else self.spec
+
+
+def parse_link(spec, kinds: tuple[str, ...] = NETWORK_KINDS + ("serial",)) -> Link:
+    """Check a connection string's form (no I/O): ``KIND:HOST:PORT`` or ``DEVICE[,BAUD]``."""
+    allowed = ", ".join(f"{k}:" if k != "serial" else "/dev/… (serial)" for k in kinds)
+    if not isinstance(spec, str) or not spec.startswith(CONNECTION_PREFIXES):
+        raise UivnavError(
+            f"MAVLink connection {spec!r} must start with one of {allowed} "
+            "(e.g. udpin:0.0.0.0:14550)"
+        )
+    if spec.startswith(("/dev/", "COM")):
+        if "serial" not in kinds:
+            raise UivnavError(f"MAVLink connection {spec!r}: serial links are not supported here")
+        device, _, baud_text = spec.partition(",")
+        try:
+            baud = int(baud_text) if baud_text else DEFAULT_BAUD
+        except ValueError:
+            baud = 0
+        if not 50 <= baud <= 20_000_000 or device in ("/dev/", "COM") or device.endswith("/"):
+            raise UivnavError(
+                f"MAVLink serial connection {spec!r} must be DEVICE[,BAUD] with a baud rate in "
+                "50..20000000 (e.g. /dev/ttyACM0,115200)"
+            )
+        return Link(spec, "serial", device=device, baud=baud)
+    kind, _, rest = spec.partition(":")
+    if kind not in kinds:
+        raise UivnavError(f"MAVLink connection {spec!r} must start with one of {allowed}")
+    host, sep, port_text = rest.rpartition(":")
+    if not sep or not port_text.isdigit():
+        raise UivnavError(f"MAVLink connection {spec!r} must be {kind}:HOST:PORT")
+    port = int(port_text)
+    if not 1 <= port <= 65535:
+        raise UivnavError(f"MAVLink connection {spec!r}: port {port} is out of range 1..65535")
+    if kind in OUTGOING_KINDS and not host:
+        raise UivnavError(f"MAVLink connection {spec!r} needs a host to send to")
+    return Link(spec, kind, host=host, port=port)
+
+
+def open_link(link: Link, **kwargs):
+    """Open a checked link with pymavlink (MAVLink 2, ardupilotmega dialect): host resolved
+    and device present first, every failure a one-line :class:`UivnavError`. ``kwargs`` go
+    to ``mavlink_connection``."""
+    from pymavlink import mavutil
+
+    if link.kind == "serial":
+        try:
+            import serial  # noqa: F401 - pymavlink opens serial ports with pyserial
+        except ImportError:
+            raise UivnavError("serial MAVLink links need pyserial (pip install pyserial)") from None
+        if link.device.startswith("/dev/") and not os.path.exists(link.device):
+            raise UivnavError(
+                f"serial device {link.device} does not exist (is the autopilot plugged in? "
+                "ls /dev/serial/by-id/ lists the connected ones)"
+            )
+        kwargs = {**kwargs, "baud": link.baud}
+    elif link.host:
+        sock_type = socket.SOCK_STREAM if link.kind.startswith("tcp") else socket.SOCK_DGRAM
+        try:
+            socket.getaddrinfo(link.host, link.port, socket.AF_INET, sock_type)
+        except (socket.gaierror, UnicodeError) as exc:
+            raise UivnavError(
+                f"MAVLink connection {link.spec!r}: cannot resolve host {link.host!r} ({exc})"
+            ) from None
+    # ArduSub speaks MAVLink 2 with the ardupilotmega dialect; pymavlink picks the wire
+    # version from this variable (and sets it itself when it first hears a MAVLink 2 packet)
+    os.environ.setdefault("MAVLINK20", "1")
+    try:
+        return mavutil.mavlink_connection(link.pymavlink_device, dialect="ardupilotmega", **kwargs)
+    except (OSError, ValueError, OverflowError) as exc:
+        raise UivnavError(f"cannot open MAVLink connection {link.spec!r}: {exc}") from None
 
 
 def override_channels(pwm: PwmCommand) -> list[int]:
@@ -64,7 +169,12 @@ def release_channels() -> list[int]:
 
 @dataclass(frozen=True)
 class MavlinkConfig:
-    """Where the autopilot is and how we talk to it. Defaults fit a BlueROV2 behind BlueOS."""
+    """Where the autopilot is and how we talk to it. Defaults fit a BlueROV2 behind BlueOS.
+
+    ``rc_tolerance_us`` / ``rc_settle_s`` / ``rc_grace_s``: how far RC_CHANNELS may read from
+    our override, how long an override we sent still counts as ours, and how long a foreign
+    value must persist before :attr:`VehicleStatus.foreign_rc` reports another ground station.
+    """
 
     connection: str = "udpin:0.0.0.0:14550"
     connect_timeout_s: float = 10.0
@@ -73,21 +183,31 @@ class MavlinkConfig:
     override_hz: float = 5.0
     source_system: int = 255
     source_component: int = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
+    rc_tolerance_us: int = 10
+    rc_settle_s: float = 0.6
+    rc_grace_s: float = 0.5
 
     def __post_init__(self) -> None:
-        if not isinstance(self.connection, str) or not self.connection.startswith(
-            CONNECTION_PREFIXES
+        parse_link(self.connection)
+        for name in (
+            "connect_timeout_s",
+            "command_timeout_s",
+            "gcs_heartbeat_hz",
+            "override_hz",
+            "rc_settle_s",
+            "rc_grace_s",
         ):
-            raise UivnavError(
-                f"MAVLink connection {self.connection!r} must start with one of "
-                f"{', '.join(CONNECTION_PREFIXES)} (e.g. udpin:0.0.0.0:14550)"
-            )
-        for name in ("connect_timeout_s", "command_timeout_s", "gcs_heartbeat_hz", "override_hz"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value <= 600):
                 raise UivnavError(f"MAVLink {name} must be in (0, 600], got {value!r}")
         if not 1 <= self.source_system <= 255:
             raise UivnavError(f"MAVLink source_system must be 1..255, got {self.source_system}")
+        if not 0 <= self.rc_tolerance_us <= 400:
+            raise UivnavError(f"rc_tolerance_us must be 0..400, got {self.rc_tolerance_us!r}")
+
+    @property
+    def link(self) -> Link:
+        return parse_link(self.connection)
 
 
 class MavlinkVehicle(VehicleInterface):
@@ -102,6 +222,8 @@ class MavlinkVehicle(VehicleInterface):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._override: list[int] | None = None
+        self._sent: deque[tuple[float, list[int]]] = deque()
+        self._foreign: tuple[float, float, str] | None = None  # first seen, last seen, what
         self._last_hb: float | None = None
         self._armed = False
         self._mode = ""
@@ -113,25 +235,24 @@ class MavlinkVehicle(VehicleInterface):
 
     # --- link -----------------------------------------------------------------------------
     def connect(self) -> None:
-        from pymavlink import mavutil
-
         cfg = self.config
-        try:
-            conn = mavutil.mavlink_connection(
-                cfg.connection,
-                source_system=cfg.source_system,
-                source_component=cfg.source_component,
-                autoreconnect=False,
-                retries=0,  # one TCP attempt: a refused connection fails at once
-            )
-        except (OSError, ValueError, socket.gaierror) as exc:
-            raise UivnavError(f"cannot open MAVLink connection {cfg.connection!r}: {exc}") from None
+        conn = open_link(
+            cfg.link,
+            source_system=cfg.source_system,
+            source_component=cfg.source_component,
+            autoreconnect=False,
+            retries=0,  # one TCP attempt: a refused connection fails at once
+        )
         self._conn = conn
         deadline = time.monotonic() + cfg.connect_timeout_s
         hb = None
-        while time.monotonic() < deadline and hb is None:
-            self._send_gcs_heartbeat()  # a udpout/tcp autopilot learns our address from it
-            hb = self._wait_vehicle_heartbeat(min(0.5, max(0.0, deadline - time.monotonic())))
+        try:
+            while time.monotonic() < deadline and hb is None:
+                self._send_gcs_heartbeat()  # a udpout/tcp autopilot learns our address from it
+                hb = self._wait_vehicle_heartbeat(min(0.5, max(0.0, deadline - time.monotonic())))
+        except OSError as exc:
+            self.disconnect()
+            raise UivnavError(f"MAVLink connection {cfg.connection!r} failed: {exc}") from None
         if hb is None:
             self.disconnect()
             raise UivnavError(
@@ -190,19 +311,22 @@ class MavlinkVehicle(VehicleInterface):
     def send_pwm(self, pwm: PwmCommand) -> None:
         channels = override_channels(pwm)
         with self._lock:
+            if channels != self._override:
+                self._sent.append((time.monotonic(), channels))
             self._override = channels
             self._send_override(channels)
 
     def release(self) -> None:
         with self._lock:
-            if self._conn is None:
-                return
             self._override = None
-            self._send_override(release_channels())
+            self._sent.clear()
+            self._foreign = None
+            self._send_override(release_channels())  # nothing when not connected
 
     def status(self) -> VehicleStatus:
         with self._lock:
-            age = math.inf if self._last_hb is None else time.monotonic() - self._last_hb
+            now = time.monotonic()
+            age = math.inf if self._last_hb is None else now - self._last_hb
             return VehicleStatus(
                 connected=self._conn is not None,
                 heartbeat_age_s=age,
@@ -211,6 +335,7 @@ class MavlinkVehicle(VehicleInterface):
                 attitude=self._attitude,
                 position=self._position,
                 message=self._message,
+                foreign_rc=self._foreign_rc(now),
             )
 
     # --- internals ------------------------------------------------------------------------
@@ -304,8 +429,44 @@ class MavlinkVehicle(VehicleInterface):
             self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
         elif kind == "LOCAL_POSITION_NED":
             self._position = (float(msg.x), float(msg.y), float(msg.z))
+        elif kind == "RC_CHANNELS":
+            self._check_rc([int(getattr(msg, f"chan{i + 1}_raw")) for i in range(8)])
         elif kind == "STATUSTEXT":
             self._message = str(msg.text)
             log.info("vehicle says: %s", self._message)
         elif kind == "COMMAND_ACK":
             self._acks[int(msg.command)] = int(msg.result)
+
+    def _check_rc(self, seen: list[int]) -> None:
+        """Compare the RC input the vehicle reports with what we sent (see the module doc)."""
+        if self._override is None:
+            return
+        now = time.monotonic()
+        cfg = self.config
+        while len(self._sent) > 1 and now - self._sent[1][0] > cfg.rc_settle_s:
+            self._sent.popleft()  # the oldest change stays: it is what we held since
+        ours = [c for _, c in self._sent] or [self._override]
+        diffs = None
+        for sent in ours:
+            diffs = [
+                (axis, ch, seen[ch - 1], sent[ch - 1])
+                for axis, ch in ARDUSUB_CHANNELS.items()
+                if abs(seen[ch - 1] - sent[ch - 1]) > cfg.rc_tolerance_us
+            ]
+            if not diffs:
+                return  # matches something we sent: ours
+        axis, ch, got, want = diffs[0]
+        what = f"RC channel {ch} ({axis}) reads {got} µs, we send {want} µs"
+        first = self._foreign[0] if self._foreign else now
+        self._foreign = (first, now, what)
+
+    def _foreign_rc(self, now: float) -> str:
+        if self._foreign is None:
+            return ""
+        first, last, what = self._foreign
+        if now - last > max(2.0, 3 * self.config.rc_grace_s):
+            self._foreign = None  # no foreign value for a while: gone
+            return ""
+        if last - first < self.config.rc_grace_s:
+            return ""
+        return f"another ground station is overriding RC: {what}"

@@ -2,8 +2,10 @@
 
 The degrees of freedom are pitch, yaw, surge and heave (the paper's four). Our actions map to
 commands as: yaw command = ``3 - yaw_class`` (signed steps, clockwise positive), pitch command
-= ``3 - pitch_class`` (steps, upward positive), surge = a constant forward command, heave = a
-constant command (0 by default: the autopilot holds depth). With positive gains a PWM above
+= ``3 - pitch_class`` (steps, upward positive), surge = ``surge_command × Action.surge`` (the
+cruise command scaled by the commanded fraction of cruise speed: 1 cruise, 0 neutral, so a
+stopped vehicle turns in place), heave = a constant command (0 by default: the autopilot holds
+depth). With positive gains a PWM above
 1500 µs means yaw right (clockwise seen from above), nose up, forward and up; a negative gain
 reverses a channel (gains are found experimentally on the vehicle, as in the paper).
 
@@ -111,11 +113,12 @@ def commands_to_pwm(commands: dict[str, float], config: PwmConfig) -> PwmCommand
 
 
 def action_commands(action: Action, config: PwmConfig) -> dict[str, float]:
-    """The commands c per DOF for one action (signed class steps, constant surge/heave)."""
+    """The commands c per DOF for one action (signed class steps, the cruise surge command
+    scaled by the action's surge, constant heave)."""
     return {
         "pitch": float(class_to_steps(action.pitch_class)),
         "yaw": float(class_to_steps(action.yaw_class)),
-        "surge": config.surge_command,
+        "surge": config.surge_command * float(action.surge),
         "heave": config.heave_command,
     }
 

@@ -4,7 +4,8 @@ Channels, all JSON with a JSON schema:
 - ``/uivnav/ir`` and ``/uivnav/camera``: ``foxglove.CompressedImage`` (PNG bytes, base64 in
   ``data``, as Foxglove's JSON encoding of a bytes field);
 - ``/uivnav/tick``: one per control tick — action classes, PWM per DOF, loop state, frame and
-  heartbeat age, vehicle mode/armed/attitude;
+  heartbeat age, vehicle mode/armed/attitude, the surge command and the safety layer's state
+  (``shield``: pass / turn / hold, interventions so far, corridor clearance, sensors used);
 - ``/uivnav/event``: failsafes, state changes and messages (``level``, ``message``).
 
 The file is written to ``NAME.tmp`` and moved into place when the recorder closes.
@@ -51,6 +52,8 @@ _TICK_SCHEMA = {
         "armed": {"type": "boolean"},
         "mode": {"type": "string"},
         "attitude": {"type": ["array", "null"]},
+        "surge": {"type": ["number", "null"]},
+        "shield": {"type": ["object", "null"]},
     },
 }
 _EVENT_SCHEMA = {
@@ -76,11 +79,13 @@ def png_bytes(rgb: np.ndarray) -> bytes:
 
 
 def _finite(value):
-    """JSON has no inf/NaN: map them to None (recursively through lists)."""
+    """JSON has no inf/NaN: map them to None (recursively through lists and dicts)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, (list, tuple)):
         return [_finite(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
     return value
 
 

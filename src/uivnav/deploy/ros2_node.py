@@ -16,129 +16,24 @@ MAVLink path with a :class:`RosTopicVehicle` that publishes instead of driving a
 
 Parameters (``--ros-args -p name:=value``): ``image_topic``, ``rate_hz``, ``frame_timeout_s``,
 ``grace_s``, ``alpha``, ``gain_pitch``, ``gain_yaw``, ``gain_surge``, ``gain_heave``,
-``surge_command``, ``heave_command``, ``resize``.
+``surge_command``, ``heave_command``, ``resize``, ``sonar`` (``udp:HOST:PORT`` or
+``serial:DEVICE[:BAUD]``: a forward Ping sonar for the safety layer; empty: camera only).
 
 rclpy's own signal handlers are not installed, so Ctrl-C reaches the loop's failsafe.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-import threading
-import time
 from dataclasses import dataclass, field, replace
-
-import numpy as np
 
 from uivnav.deploy.loop import DeployLoop, LoopConfig, RunSummary, TickRecord
 from uivnav.deploy.pwm import DOFS, PwmCommand, PwmConfig, pwm_to_command
-from uivnav.deploy.sources import FrameSource
+from uivnav.deploy.ros2_msgs import OwnNode, require_ros2, rgb_to_image
+from uivnav.deploy.sources import RosImageSource
 from uivnav.deploy.vehicle import VehicleInterface, VehicleStatus
-from uivnav.errors import UivnavError
-
-ENCODINGS = ("rgb8", "bgr8", "mono8")
-
-
-def ros2_import_error() -> str | None:
-    """None when rclpy and the message packages import, else why not (for skips and errors)."""
-    try:
-        import geometry_msgs.msg  # noqa: F401
-        import rclpy  # noqa: F401
-        import sensor_msgs.msg  # noqa: F401
-        import std_msgs.msg  # noqa: F401
-    except ImportError as exc:
-        return (
-            f"ROS 2 Python packages are not installed ({exc}); install the 'ros2' extra "
-            "(ros-rclpy, ros-rmw-fastrtps-cpp, ros-sensor-msgs, ros-geometry-msgs, ros-std-msgs)"
-        )
-    return None
-
-
-def _require_ros2() -> None:
-    err = ros2_import_error()
-    if err:
-        raise UivnavError(err)
-
-
-def image_to_rgb(msg) -> np.ndarray:
-    """sensor_msgs/Image → RGB uint8 (H, W, 3); other encodings are an error naming them."""
-    if msg.encoding not in ENCODINGS:
-        raise UivnavError(f"image encoding {msg.encoding!r} unsupported; use one of {ENCODINGS}")
-    ch = 1 if msg.encoding == "mono8" else 3
-    buf = np.frombuffer(bytes(msg.data), np.uint8)
-    if msg.step < msg.width * ch or buf.size < msg.step * msg.height:
-        raise UivnavError(
-            f"image of {msg.width}×{msg.height} has {buf.size} bytes (step {msg.step})"
-        )
-    arr = buf[: msg.step * msg.height].reshape(msg.height, msg.step)[:, : msg.width * ch]
-    arr = arr.reshape(msg.height, msg.width, ch)
-    if ch == 1:
-        arr = np.repeat(arr, 3, axis=2)
-    elif msg.encoding == "bgr8":
-        arr = arr[:, :, ::-1]
-    return np.ascontiguousarray(arr)
-
-
-def rgb_to_image(rgb: np.ndarray, stamp=None, frame_id: str = "camera"):
-    """RGB uint8 (H, W, 3) → sensor_msgs/Image (rgb8)."""
-    from sensor_msgs.msg import Image
-
-    rgb = np.ascontiguousarray(rgb, np.uint8)
-    msg = Image()
-    if stamp is not None:
-        msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = int(rgb.shape[0]), int(rgb.shape[1])
-    msg.encoding = "rgb8"
-    msg.is_bigendian = 0
-    msg.step = msg.width * 3
-    msg.data = rgb.tobytes()
-    return msg
-
-
-class RosImageSource(FrameSource):
-    """Newest frame of a sensor_msgs/Image topic. Without a ``node`` it makes and spins its own
-    (for ``uivnav deploy --source ros2:/topic``)."""
-
-    name = "ros2"
-
-    def __init__(self, topic: str, node=None) -> None:
-        if not topic or not (topic[0] in "/~" or topic[0].isalpha()):
-            raise UivnavError(f"ROS 2 image topic {topic!r} is not a topic name")
-        self.topic = topic
-        self._node = node
-        self._own = None
-        self._lock = threading.Lock()
-        self._latest: tuple[float, np.ndarray] | None = None
-        self.error = ""
-
-    def open(self) -> None:
-        _require_ros2()
-        from sensor_msgs.msg import Image
-
-        if self._node is None:
-            self._own = _OwnNode("uivnav_camera")
-            self._node = self._own.node
-        self._node.create_subscription(Image, self.topic, self._on_image, 1)
-
-    def _on_image(self, msg) -> None:
-        try:
-            rgb = image_to_rgb(msg)
-        except UivnavError as exc:
-            self.error = str(exc)
-            return
-        with self._lock:
-            self._latest = (time.monotonic(), rgb)
-
-    def read(self) -> tuple[float, np.ndarray] | None:
-        with self._lock:
-            return self._latest
-
-    def close(self) -> None:
-        if self._own is not None:
-            self._own.close()
-            self._own = None
 
 
 class RosTopicVehicle(VehicleInterface):
@@ -221,37 +116,6 @@ class RosPublisher:
         self._status.publish(String(data=json.dumps({"level": level, "message": message})))
 
 
-class _OwnNode:
-    """An rclpy context + node + executor spinning in a daemon thread."""
-
-    def __init__(self, name: str, args: list[str] | None = None) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        self.context = rclpy.Context()
-        rclpy.init(args=args, context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            while self.context.ok():
-                self.executor.spin_once(timeout_sec=0.05)
-        except (ExternalShutdownException, RuntimeError):
-            return
-
-    def close(self) -> None:
-        self.context.try_shutdown()
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-
-
 @dataclass(frozen=True)
 class Ros2Config:
     """What ``uivnav ros2`` needs; ROS parameters of the same names override it at start."""
@@ -259,6 +123,7 @@ class Ros2Config:
     image_topic: str = "/camera/image_raw"
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(mode=None))
     ros_args: tuple[str, ...] = ()
+    sonar: str | None = None  # the forward Ping sonar for the safety layer (uivnav.deploy.ping)
 
 
 _PARAMS = ("rate_hz", "frame_timeout_s", "grace_s", "resize")
@@ -278,13 +143,20 @@ def _apply_parameters(node, cfg: Ros2Config) -> tuple[str, LoopConfig]:
 
 def run_ros2(cfg: Ros2Config, navigator) -> RunSummary:
     """Run node ``uivnav`` until the loop ends (duration, Ctrl-C, or a failsafe stop)."""
-    _require_ros2()
-    own = _OwnNode("uivnav", list(cfg.ros_args) or None)
+    require_ros2()
+    own = OwnNode("uivnav", list(cfg.ros_args) or None)
     try:
         topic, loop_cfg = _apply_parameters(own.node, cfg)
         source = RosImageSource(topic, node=own.node)
         vehicle = RosTopicVehicle(own.node, loop_cfg.pwm)
-        loop = DeployLoop(source, navigator, vehicle, loop_cfg, [RosPublisher(own.node)])
-        return loop.run()
+        spec = own.node.declare_parameter("sonar", cfg.sonar or "").value or None
+        with contextlib.ExitStack() as stack:
+            sonar = None
+            if spec:
+                from uivnav.deploy.ping import PingConfig, PingSonar
+
+                sonar = stack.enter_context(PingSonar(PingConfig(spec)))
+            observers = [RosPublisher(own.node)]
+            return DeployLoop(source, navigator, vehicle, loop_cfg, observers, sonar).run()
     finally:
         own.close()

@@ -4,27 +4,59 @@
 protocol library) and moves the simulated vehicle of :mod:`uivnav.sim.vehicle`:
 
 - HEARTBEAT at 1 Hz (MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, the SAFETY_ARMED flag,
-  ``custom_mode`` = ArduSub mode number, starting in MANUAL); MAV_CMD_COMPONENT_ARM_DISARM and
-  MAV_CMD_DO_SET_MODE (and SET_MODE) are obeyed and acknowledged with COMMAND_ACK.
-- RC_CHANNELS_OVERRIDE on ArduSub's channels (:data:`~uivnav.deploy.mavlink.ARDUSUB_CHANNELS`):
-  65535 leaves a channel as is, 0 releases it (no RC here: it reads neutral), other values are
-  clamped to 1100–1900 µs. Without any override for ``pilot_timeout_s`` every input goes
-  neutral, as ArduSub's pilot-input failsafe does.
+  ``custom_mode`` = ArduSub mode number, starting in MANUAL; MAV_STATE_CRITICAL while the
+  pilot-input failsafe holds); MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_DO_SET_MODE (and
+  SET_MODE) are obeyed and acknowledged with COMMAND_ACK.
+- RC_CHANNELS_OVERRIDE from the ground station whose system id is SYSID_MYGCS (255, as
+  ArduSub accepts control only from its GCS) on ArduSub's channels
+  (:data:`~uivnav.deploy.mavlink.ARDUSUB_CHANNELS`): 65535 leaves a channel as is, 0 releases
+  it (no RC here: it reads neutral), other values are clamped to 1100–1900 µs; the last sender
+  wins, as on ArduSub, so a second ground station with the same id is obeyed too. Without any
+  override for ``pilot_timeout_s`` every input goes neutral and "Lost manual control" is sent,
+  as ArduSub's pilot-input failsafe does.
 - While armed the inputs are decoded with the inverse of the PWM law
   (:func:`~uivnav.deploy.pwm.pwm_to_command`): a yaw / pitch command of ``c`` steps turns the
   vehicle at ``c·δ`` per control period (``vehicle.period_s``, the benchmark's turn per step),
-  and the surge command flies at ``speed_mps · c / surge_command``, integrated continuously at
+  and the surge command flies at ``speed_mps · c / surge_command`` (0 stops: the yaw then turns
+  the vehicle in place), reached at most at ``surge_accel_mps2`` and turning at most at
+  ``max_yaw_rate_dps`` (:class:`~uivnav.sim.vehicle.VehicleConfig`), integrated continuously at
   ``physics_hz`` with the benchmark's collision sweep (:func:`uivnav.sim.vehicle.step`).
   Heave, roll and lateral are not simulated (the benchmark vehicle climbs by pitching) and the
   emulator never flies backwards.
-- ATTITUDE, LOCAL_POSITION_NED (origin at the surface above the site's south-west corner) and
-  GLOBAL_POSITION_INT (flat earth around ``origin_lat_deg``/``origin_lon_deg``) at 5 Hz.
+
+Telemetry goes out from a :class:`TelemetryScheduler` at ArduSub's default stream rates (its
+SRn_* groups, ArduPilot's ``GCS_MAVLink_Parameters.cpp``: RAW_SENS 2 Hz, EXT_STAT 2, RC_CHAN 2,
+POSITION 3, EXTRA1 10, EXTRA2 10), reported as the SR0_* parameters; the rates are fixed
+(REQUEST_DATA_STREAM is not obeyed). New sensors join with :meth:`SimVehicle.add_stream`:
+
+- SYS_STATUS (EXT_STAT) with the battery of :class:`BatteryConfig`: voltage (mV), current (cA)
+  and remaining (%), drained by the thrusters;
+- RC_CHANNELS (the RC input in effect, overrides included) and SERVO_OUTPUT_RAW (the six
+  thrusters of ArduSub's vectored frame, FRAME_CONFIG 1, mixed from those inputs; 1500 µs while
+  disarmed) (RC_CHAN);
+- GLOBAL_POSITION_INT (flat earth around ``origin_lat_deg``/``origin_lon_deg``) and
+  LOCAL_POSITION_NED (origin at the surface above the site's south-west corner) (POSITION);
+- ATTITUDE (EXTRA1), VFR_HUD (EXTRA2: speed, heading, throttle, altitude = −depth, climb);
+- SCALED_PRESSURE (RAW_SENS): absolute pressure at the vehicle's depth, 1013.25 hPa plus
+  ρ·g·depth with ρ = 1000 kg/m³ × ``specific_gravity`` (BARO_SPEC_GRAV), water at 15 °C;
+- STATUSTEXT on events (arming, disarming, lost manual control, a parameter list request).
+
+PARAM_REQUEST_LIST is answered with every entry of :meth:`SimVehicle.parameters` (a small
+ArduSub-like set, each one a value the emulator really uses) as PARAM_VALUE with count and
+index, PARAM_REQUEST_READ by name or index with the one asked for.
 
 Camera frames are rendered by :class:`uivnav.sim.render.Renderer` at ``camera_fps`` and served
 over HTTP on 127.0.0.1 (read by :class:`uivnav.deploy.sources.SimFrameSource`):
 ``GET /info`` (JSON: camera size, site, time scale), ``GET /frame?after=SEQ`` (the newest
 frame as PNG with headers ``X-Frame-Seq`` and ``X-Sim-Time``, or 204 when nothing newer than
-SEQ exists), ``GET /state`` (JSON pose, armed, mode, metrics so far).
+SEQ exists), ``GET /state`` (JSON pose, armed, mode, battery, metrics so far). Every thread
+(MAVLink, camera, HTTP, and any a new sensor adds with :meth:`SimVehicle.spawn`) records its
+failure in :attr:`SimVehicle.failure`, and ``uivnav sim-vehicle`` stops with that error.
+
+With ``sonar`` (``udpin:HOST:PORT``) the simulated forward sonar (:mod:`uivnav.sim.sonar`,
+a new ping every ``1/rate_hz`` s of sim time at the current pose) is served over the Ping
+protocol on UDP (:class:`uivnav.deploy.ping.PingServer`; ``deploy --sonar udp:HOST:PORT`` reads
+it with the real reader).
 
 ``time_scale`` runs simulated time faster than the wall clock (run the deploy loop at
 ``time_scale ×`` its rate to keep one command per control period). The trajectory (one row
@@ -40,7 +72,8 @@ import math
 import os
 import threading
 import time
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
@@ -48,7 +81,13 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from uivnav.actions import HOLD
-from uivnav.deploy.mavlink import ARDUSUB_CHANNELS, CHANNEL_IGNORE, CHANNEL_RELEASE
+from uivnav.deploy.mavlink import (
+    ARDUSUB_CHANNELS,
+    CHANNEL_IGNORE,
+    CHANNEL_RELEASE,
+    open_link,
+    parse_link,
+)
 from uivnav.deploy.pwm import PWM_HARD_MAX, PWM_HARD_MIN, PWM_NEUTRAL, PwmConfig, pwm_to_command
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig
@@ -60,6 +99,64 @@ log = logging.getLogger(__name__)
 
 EARTH_RADIUS_M = 6_378_137.0
 MODE_MANUAL = 19  # ArduSub custom_mode numbers (pymavlink's mode_mapping_sub)
+SYSID = 1  # SYSID_THISMAV
+SURFACE_HPA = 1013.25
+GRAVITY = 9.80665
+WATER_TEMP_CDEG = 1500
+VECTORED_FRAME = (
+    # ArduSub SUB_FRAME_VECTORED (AP_Motors6DOF): factors of roll, pitch, yaw, throttle,
+    # forward, lateral for motors 1..6 (the frame cannot pitch: the pitch column is zero)
+    (0, 0, 1, 0, -1, 1),
+    (0, 0, -1, 0, -1, -1),
+    (0, 0, -1, 0, 1, 1),
+    (0, 0, 1, 0, 1, -1),
+    (1, 0, 0, -1, 0, 0),
+    (-1, 0, 0, -1, 0, 0),
+)
+_MIXER_AXES = ("roll", "pitch", "yaw", "heave", "surge", "lateral")
+
+
+@dataclass(frozen=True)
+class StreamRates:
+    """Telemetry rates (Hz, 0 = off) of ArduSub's stream groups; defaults are ArduSub's."""
+
+    raw_sens: float = 2.0  # SCALED_PRESSURE
+    ext_stat: float = 2.0  # SYS_STATUS
+    rc_chan: float = 2.0  # RC_CHANNELS, SERVO_OUTPUT_RAW
+    position: float = 3.0  # GLOBAL_POSITION_INT, LOCAL_POSITION_NED
+    extra1: float = 10.0  # ATTITUDE
+    extra2: float = 10.0  # VFR_HUD
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and 0 <= v <= 50):
+                raise UivnavError(f"stream rate {f.name} must be in [0, 50] Hz, got {v!r}")
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """A BlueROV2 4S Li-ion pack (14.8 V nominal, 18 Ah), a rough model: voltage falls linearly
+    with the charge used and with ``resistance_ohm`` × current; the current is ``idle_a`` plus,
+    per thruster, ``thruster_max_a`` × |output|^1.5 (output −1..1 of its 1100–1900 µs range)."""
+
+    capacity_mah: float = 18000.0
+    full_v: float = 16.8
+    empty_v: float = 13.6
+    resistance_ohm: float = 0.03
+    idle_a: float = 1.0
+    thruster_max_a: float = 15.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and 0 <= v < 1e6):
+                raise UivnavError(f"battery {f.name} must be in [0, 1e6), got {v!r}")
+        if not 0 < self.empty_v < self.full_v or not self.capacity_mah > 0:
+            raise UivnavError(
+                f"battery needs 0 < empty_v < full_v and capacity_mah > 0, got {self.empty_v!r}, "
+                f"{self.full_v!r}, {self.capacity_mah!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -72,8 +169,11 @@ class SimVehicleConfig:
     time_scale: float = 1.0
     physics_hz: float = 50.0
     camera_fps: float = 5.0
-    telemetry_hz: float = 5.0
+    rates: StreamRates = field(default_factory=StreamRates)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
     pilot_timeout_s: float = 3.0
+    gcs_sysid: int = 255
+    specific_gravity: float = 1.024
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     pwm: PwmConfig = field(default_factory=PwmConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -81,22 +181,27 @@ class SimVehicleConfig:
     seed: int = 0
     origin_lat_deg: float = 0.0
     origin_lon_deg: float = 0.0
+    sonar: str | None = None  # udpin:HOST:PORT: serve the simulated forward sonar (Ping protocol)
 
     def __post_init__(self) -> None:
-        if not self.connection.startswith(("udpout:", "udpin:", "tcpin:")):
-            raise UivnavError(
-                f"sim-vehicle connection {self.connection!r} must be udpout:, udpin: or tcpin:"
-            )
+        parse_link(self.connection, kinds=("udpout", "udpin", "tcpin"))
+        if self.sonar is not None:
+            from uivnav.deploy.ping import parse_spec
+
+            parse_spec(self.sonar, ("udpin",))
         if not 0 <= int(self.frame_port) < 65536:
             raise UivnavError(f"frame_port must be 0..65535 (0: any free), got {self.frame_port}")
         for name, hi in (("time_scale", 100), ("physics_hz", 1000), ("camera_fps", 100)):
             v = getattr(self, name)
             if not 0 < v <= hi:
                 raise UivnavError(f"sim-vehicle {name} must be in (0, {hi}], got {v!r}")
-        if not 0 < self.telemetry_hz <= 100 or not 0 < self.pilot_timeout_s <= 60:
+        if not 0 < self.pilot_timeout_s <= 60:
+            raise UivnavError(f"pilot_timeout_s must be in (0, 60], got {self.pilot_timeout_s!r}")
+        if not 1 <= self.gcs_sysid <= 255:
+            raise UivnavError(f"gcs_sysid must be 1..255, got {self.gcs_sysid!r}")
+        if not 0.9 <= self.specific_gravity <= 1.1:
             raise UivnavError(
-                f"telemetry_hz must be in (0, 100] and pilot_timeout_s in (0, 60], got "
-                f"{self.telemetry_hz!r}, {self.pilot_timeout_s!r}"
+                f"specific_gravity must be in [0.9, 1.1], got {self.specific_gravity!r}"
             )
         if self.pwm.surge_command == 0:
             raise UivnavError("the sim-vehicle needs a non-zero PWM surge_command to scale speed")
@@ -106,6 +211,47 @@ def ned_yaw(heading: float) -> float:
     """Our CCW-from-east heading ψ → MAVLink yaw (clockwise from north), in (−π, π]."""
     yaw = math.pi / 2 - heading
     return math.atan2(math.sin(yaw), math.cos(yaw))
+
+
+def water_pressure_hpa(depth_m: float, specific_gravity: float) -> float:
+    """Absolute pressure (hPa) at ``depth_m`` below the surface."""
+    return SURFACE_HPA + specific_gravity * 1000.0 * GRAVITY * max(0.0, depth_m) / 100.0
+
+
+def vectored_outputs(channels: list[int]) -> list[float]:
+    """Thruster outputs (−1..1) of ArduSub's vectored frame for RC inputs chan1..chan8."""
+    x = [
+        max(-1.0, min(1.0, (channels[ARDUSUB_CHANNELS[a] - 1] - PWM_NEUTRAL) / 400.0))
+        for a in _MIXER_AXES
+    ]
+    out = [sum(f * v for f, v in zip(row, x, strict=True)) for row in VECTORED_FRAME]
+    scale = max(1.0, *(abs(o) for o in out))  # keep the mix's proportions, as ArduSub does
+    return [o / scale for o in out]
+
+
+class TelemetryScheduler:
+    """MAVLink streams, each sent at its own rate from the emulator's MAVLink thread."""
+
+    def __init__(self) -> None:
+        self._streams: list[list] = []  # [name, period_s, send, next_t]
+
+    def add(self, name: str, hz: float, send: Callable[[], None]) -> None:
+        """Send ``send()`` every ``1/hz`` s (``hz`` 0: never)."""
+        if not (isinstance(hz, (int, float)) and 0 <= hz <= 1000):
+            raise UivnavError(f"stream {name} rate must be in [0, 1000] Hz, got {hz!r}")
+        if hz > 0:
+            self._streams.append([name, 1.0 / hz, send, 0.0])
+
+    @property
+    def rates(self) -> dict[str, float]:
+        return {name: 1.0 / period for name, period, _, _ in self._streams}
+
+    def run(self, now: float) -> None:
+        """Send every stream that is due (a late one is not sent twice to catch up)."""
+        for stream in self._streams:
+            if now >= stream[3]:
+                stream[2]()
+                stream[3] = max(stream[3] + stream[1], now)
 
 
 class SimVehicle:
@@ -128,8 +274,21 @@ class SimVehicle:
         self.custom_mode = MODE_MANUAL
         self.channels = [PWM_NEUTRAL] * 8
         self._last_override = -math.inf
+        self.pilot_lost = False
         self.link_cut = False
         self.sim_time = 0.0
+        self.velocity = (0.0, 0.0, 0.0)  # north, east, down m/s
+        self.surge_speed = 0.0  # forward speed (m/s), ramped at vehicle.surge_accel_mps2
+        self._sonar_server = None
+        self._sonar = None
+        self._sonar_last: tuple[float, float | None] = (-math.inf, None)
+        if cfg.sonar is not None:
+            from uivnav.sim.sonar import Sonar
+
+            self._sonar = Sonar(site, rng=np.random.default_rng(cfg.seed + 1))
+        self.body_rates = (0.0, 0.0)  # pitch, yaw rate (MAVLink frame) rad/s
+        self.battery_used_mah = 0.0
+        self.battery_current_a = cfg.battery.idle_a
         self.trajectory: list[dict] = []
         self.metrics = MetricsAccumulator(site, cfg.camera)
         self.metrics.look(self.pose)
@@ -138,42 +297,79 @@ class SimVehicle:
         self._period_events = [False, False]
         self._frame: tuple[int, float, np.ndarray] | None = None
         self._png: tuple[int, bytes] | None = None
+        self._param_queue: list[int] = []
+        self._link_warning = ""
         self.gcs_seen = False
+        self.failure: str | None = None
+        self.telemetry = TelemetryScheduler()
+        r = cfg.rates
+        self.add_stream("HEARTBEAT", 1.0, self._send_heartbeat)
+        self.add_stream("SYS_STATUS", r.ext_stat, self._send_sys_status)
+        self.add_stream("RC_CHANNELS", r.rc_chan, self._send_rc_channels)
+        self.add_stream("SERVO_OUTPUT_RAW", r.rc_chan, self._send_servo_output)
+        self.add_stream("GLOBAL_POSITION_INT", r.position, self._send_global_position)
+        self.add_stream("LOCAL_POSITION_NED", r.position, self._send_local_position)
+        self.add_stream("ATTITUDE", r.extra1, self._send_attitude)
+        self.add_stream("VFR_HUD", r.extra2, self._send_vfr_hud)
+        self.add_stream("SCALED_PRESSURE", r.raw_sens, self._send_scaled_pressure)
 
     # --- lifecycle ------------------------------------------------------------------------
     def start(self) -> SimVehicle:
-        from pymavlink import mavutil
-
         cfg = self.config
-        self._render_once()  # also compiles the renderer before anyone asks for frames
+        self._conn = open_link(parse_link(cfg.connection), source_system=SYSID, source_component=1)
         try:
-            self._conn = mavutil.mavlink_connection(
-                cfg.connection, source_system=1, source_component=1
-            )
-        except (OSError, ValueError) as exc:
-            raise UivnavError(f"sim-vehicle cannot open {cfg.connection!r}: {exc}") from None
-        try:
+            self._render_once()  # also compiles the renderer before anyone asks for frames
             self._http = ThreadingHTTPServer((cfg.frame_host, cfg.frame_port), _handler(self))
         except OSError as exc:
-            self._conn.close()
             raise UivnavError(
                 f"sim-vehicle cannot serve frames on {cfg.frame_host}:{cfg.frame_port}: {exc}"
             ) from None
+        finally:
+            if self._http is None:  # failed: the link opened above closes again
+                self._conn.close()
+                self._conn = None
         self._http.daemon_threads = True
         self._stop.clear()
-        for target, name in (
-            (self._mavlink_loop, "sim-mavlink"),
-            (self._render_loop, "sim-render"),
-            (self._http.serve_forever, "sim-http"),
-        ):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
+        self.spawn(self._mavlink_loop, "MAVLink")
+        self.spawn(self._render_loop, "camera")
+        self.spawn(self._http.serve_forever, "frame server")
+        if cfg.sonar is not None:
+            from uivnav.deploy.ping import PingServer
+
+            self._sonar_server = PingServer(cfg.sonar, self.sonar_reading).start()
         log.info("sim-vehicle: MAVLink on %s, frames on %s", cfg.connection, self.frame_url)
         return self
 
+    def spawn(self, target: Callable[[], None], name: str) -> None:
+        """Run ``target`` in a daemon thread until :meth:`stop`; an exception it raises is
+        kept in :attr:`failure` (the first one) for the caller to act on."""
+
+        def guarded() -> None:
+            try:
+                target()
+            except Exception as exc:  # a dead thread must not go unnoticed
+                log.debug("sim-vehicle %s thread failed: %s", name, exc)
+                if self.failure is None:
+                    self.failure = f"the {name} thread failed: {type(exc).__name__}: {exc}"
+
+        t = threading.Thread(target=guarded, name=f"sim-{name}", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def add_stream(self, name: str, hz: float, send: Callable[[], None]) -> None:
+        """Add a telemetry stream: ``send()`` (which may use :attr:`mav`) every ``1/hz`` s."""
+        self.telemetry.add(name, hz, send)
+
+    @property
+    def mav(self):
+        """pymavlink's encoder of the open link (``mav.<message>_send(...)``)."""
+        return self._conn.mav
+
     def stop(self) -> None:
         self._stop.set()
+        if self._sonar_server is not None:
+            self._sonar_server.stop()
+            self._sonar_server = None
         if self._http is not None:
             self._http.shutdown()
             self._http.server_close()
@@ -231,33 +427,76 @@ class SimVehicle:
     def state(self) -> dict:
         with self._lock:
             p = self.pose
+            volts, amps, remaining = self.battery()
             return {
                 "t": self.sim_time,
                 "pose": {"x": p.x, "y": p.y, "z": p.z, "heading": p.heading, "pitch": p.pitch},
                 "armed": self.armed,
                 "custom_mode": self.custom_mode,
                 "channels": list(self.channels),
+                "battery": {"voltage_v": volts, "current_a": amps, "remaining_pct": remaining},
                 "metrics": self.metrics.summary(),
             }
+
+    # --- parameters -----------------------------------------------------------------------
+    def parameters(self) -> list[tuple[str, float, int]]:
+        """(PARAM_ID, value, MAV_PARAM_TYPE) of the ArduSub-like parameter set, in index order."""
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        i8, i16, i32, f32 = (
+            m.MAV_PARAM_TYPE_INT8,
+            m.MAV_PARAM_TYPE_INT16,
+            m.MAV_PARAM_TYPE_INT32,
+            m.MAV_PARAM_TYPE_REAL32,
+        )
+        cfg = self.config
+        ch = ARDUSUB_CHANNELS
+        params = [
+            ("SYSID_THISMAV", SYSID, i16),
+            ("SYSID_MYGCS", cfg.gcs_sysid, i16),
+            ("FRAME_CONFIG", 1, i8),  # vectored: the SERVO_OUTPUT_RAW mix
+            ("FS_PILOT_INPUT", 1, i8),  # neutral inputs and a warning, no disarm
+            ("FS_PILOT_TIMEOUT", cfg.pilot_timeout_s, f32),
+            ("RCMAP_PITCH", ch["pitch"], i8),
+            ("RCMAP_ROLL", ch["roll"], i8),
+            ("RCMAP_THROTTLE", ch["heave"], i8),
+            ("RCMAP_YAW", ch["yaw"], i8),
+            ("RCMAP_FORWARD", ch["surge"], i8),
+            ("RCMAP_LATERAL", ch["lateral"], i8),
+            ("MOT_PWM_MIN", PWM_HARD_MIN, i16),
+            ("MOT_PWM_MAX", PWM_HARD_MAX, i16),
+            ("BATT_MONITOR", 4, i8),  # analog voltage and current
+            ("BATT_CAPACITY", cfg.battery.capacity_mah, i32),
+            ("BARO_SPEC_GRAV", cfg.specific_gravity, f32),
+        ]
+        for f in fields(cfg.rates):
+            params.append((f"SR0_{f.name.upper()}", getattr(cfg.rates, f.name), i16))
+        return [(name, float(value), kind) for name, value, kind in params]
+
+    def _send_param(self, index: int) -> None:
+        params = self.parameters()
+        name, value, kind = params[index]
+        self._conn.mav.param_value_send(name.encode("ascii"), value, kind, len(params), index)
 
     # --- MAVLink + physics ----------------------------------------------------------------
     def _mavlink_loop(self) -> None:
         cfg = self.config
         dt_wall = 1.0 / cfg.physics_hz
-        next_hb = next_tel = last = time.monotonic()
+        last = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
             elapsed, last = min(now - last, 0.5), now  # sim time follows the wall clock
             try:
                 self._receive()
-                if not self.link_cut and now >= next_hb:
-                    self._send_heartbeat()
-                    next_hb = now + 1.0
-                if not self.link_cut and now >= next_tel:
-                    self._send_telemetry()
-                    next_tel = now + 1.0 / cfg.telemetry_hz
-            except OSError as exc:
-                log.warning("sim-vehicle link: %s", exc)
+                if not self.link_cut:
+                    self.telemetry.run(now)
+                    for _ in range(min(10, len(self._param_queue))):
+                        self._send_param(self._param_queue.pop(0))
+            except OSError as exc:  # a transient send error; said once, not every tick
+                if str(exc) != self._link_warning:
+                    self._link_warning = str(exc)
+                    log.warning("sim-vehicle link: %s", exc)
             if elapsed > 0:
                 self._physics(elapsed * cfg.time_scale, now)
             self._stop.wait(max(0.0, dt_wall - (time.monotonic() - now)))
@@ -275,9 +514,10 @@ class SimVehicle:
 
         m = mavutil.mavlink
         kind = msg.get_type()
+        ours = getattr(msg, "target_system", 0) in (0, SYSID)
         if kind == "HEARTBEAT":
             self.gcs_seen = True
-        elif kind == "COMMAND_LONG" and msg.target_system in (0, 1):
+        elif kind == "COMMAND_LONG" and ours:
             result = m.MAV_RESULT_UNSUPPORTED
             if msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:
                 self._set_armed(msg.param1 >= 0.5)
@@ -285,9 +525,21 @@ class SimVehicle:
             elif msg.command == m.MAV_CMD_DO_SET_MODE:
                 result = self._set_mode(int(msg.param2))
             self._conn.mav.command_ack_send(msg.command, result)
-        elif kind == "SET_MODE" and msg.target_system in (0, 1):
+        elif kind == "SET_MODE" and ours:
             self._set_mode(int(msg.custom_mode))
-        elif kind == "RC_CHANNELS_OVERRIDE" and msg.target_system in (0, 1):
+        elif kind == "PARAM_REQUEST_LIST" and ours:
+            self._statustext(m.MAV_SEVERITY_INFO, "ArduSub-like uivnav sim-vehicle")
+            self._param_queue = list(range(len(self.parameters())))
+        elif kind == "PARAM_REQUEST_READ" and ours:
+            names = [p[0] for p in self.parameters()]
+            index = int(msg.param_index)
+            if index < 0 and msg.param_id in names:
+                index = names.index(msg.param_id)
+            if 0 <= index < len(names):
+                self._send_param(index)
+        elif (
+            kind == "RC_CHANNELS_OVERRIDE" and ours and msg.get_srcSystem() == self.config.gcs_sysid
+        ):
             with self._lock:
                 for i in range(8):
                     v = int(getattr(msg, f"chan{i + 1}_raw"))
@@ -299,6 +551,10 @@ class SimVehicle:
                         else min(max(v, PWM_HARD_MIN), PWM_HARD_MAX)
                     )
                 self._last_override = time.monotonic()
+                self.pilot_lost = False
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._conn.mav.statustext_send(severity, text.encode("ascii")[:50])
 
     def _set_armed(self, armed: bool) -> None:
         from pymavlink import mavutil
@@ -309,8 +565,8 @@ class SimVehicle:
             if changed and not armed:
                 self._flush_period()
         if changed:
-            text = b"Arming motors" if armed else b"Disarming motors"
-            self._conn.mav.statustext_send(mavutil.mavlink.MAV_SEVERITY_INFO, text)
+            text = "Arming motors" if armed else "Disarming motors"
+            self._statustext(mavutil.mavlink.MAV_SEVERITY_INFO, text)
             self._send_heartbeat()
 
     def _set_mode(self, number: int) -> int:
@@ -323,6 +579,22 @@ class SimVehicle:
         self._send_heartbeat()
         return mavutil.mavlink.MAV_RESULT_ACCEPTED
 
+    # --- telemetry ------------------------------------------------------------------------
+    def _boot_ms(self) -> int:
+        return int(self.sim_time * 1000) & 0xFFFFFFFF
+
+    def _depth(self) -> float:
+        return self.site.water_depth_m - self.pose.z
+
+    def battery(self) -> tuple[float, float, float]:
+        """(voltage V, current A, remaining %) of the simulated pack now."""
+        b = self.config.battery
+        with self._lock:
+            left = max(0.0, 1.0 - self.battery_used_mah / b.capacity_mah)
+            amps = self.battery_current_a
+        volts = max(0.0, b.empty_v + (b.full_v - b.empty_v) * left - b.resistance_ohm * amps)
+        return volts, amps, 100.0 * left
+
     def _send_heartbeat(self) -> None:
         from pymavlink import mavutil
 
@@ -331,33 +603,109 @@ class SimVehicle:
         if self.armed:
             base |= m.MAV_MODE_FLAG_SAFETY_ARMED
         status = m.MAV_STATE_ACTIVE if self.armed else m.MAV_STATE_STANDBY
+        if self.armed and self.pilot_lost:
+            status = m.MAV_STATE_CRITICAL
         self._conn.mav.heartbeat_send(
             m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.custom_mode, status
         )
 
-    def _send_telemetry(self) -> None:
+    def _send_sys_status(self) -> None:
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        sensors = (
+            m.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | m.MAV_SYS_STATUS_AHRS
+            | m.MAV_SYS_STATUS_SENSOR_BATTERY
+        )
+        volts, amps, remaining = self.battery()
+        self._conn.mav.sys_status_send(
+            sensors,
+            sensors,
+            sensors,
+            0,  # load
+            int(round(volts * 1000)),  # mV
+            int(round(min(amps, 327.0) * 100)),  # cA
+            int(round(remaining)),  # %
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def _send_rc_channels(self) -> None:
         with self._lock:
-            p, t = self.pose, self.sim_time
-        ms = int(t * 1000) & 0xFFFFFFFF
+            ch = list(self.channels)
+        self._conn.mav.rc_channels_send(self._boot_ms(), len(ch), *ch, *[CHANNEL_IGNORE] * 10, 255)
+
+    def _send_servo_output(self) -> None:
+        with self._lock:
+            ch, armed = list(self.channels), self.armed
+        motors = [
+            int(round(PWM_NEUTRAL + 400 * o)) if armed else PWM_NEUTRAL
+            for o in vectored_outputs(ch)
+        ]
+        usec = int(self.sim_time * 1e6) & 0xFFFFFFFF
+        self._conn.mav.servo_output_raw_send(usec, 0, *motors, 0, 0)
+
+    def _send_attitude(self) -> None:
+        with self._lock:
+            p, (pitch_rate, yaw_rate) = self.pose, self.body_rates
         yaw = ned_yaw(p.heading)
-        self._conn.mav.attitude_send(ms, 0.0, p.pitch, yaw, 0.0, 0.0, 0.0)
-        depth = self.site.water_depth_m - p.z
-        self._conn.mav.local_position_ned_send(ms, p.y, p.x, depth, 0.0, 0.0, 0.0)
+        self._conn.mav.attitude_send(self._boot_ms(), 0.0, p.pitch, yaw, 0.0, pitch_rate, yaw_rate)
+
+    def _send_local_position(self) -> None:
+        with self._lock:
+            p, (vn, ve, vd) = self.pose, self.velocity
+            depth = self._depth()
+        self._conn.mav.local_position_ned_send(self._boot_ms(), p.y, p.x, depth, vn, ve, vd)
+
+    def _send_global_position(self) -> None:
+        with self._lock:
+            p, (vn, ve, vd) = self.pose, self.velocity
+            depth = self._depth()
         lat0 = math.radians(self.config.origin_lat_deg)
         lat = self.config.origin_lat_deg + math.degrees(p.y / EARTH_RADIUS_M)
         lon = self.config.origin_lon_deg + math.degrees(
             p.x / (EARTH_RADIUS_M * max(1e-6, math.cos(lat0)))
         )
-        hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+        hdg = int(round(math.degrees(ned_yaw(p.heading)) % 360.0 * 100)) % 36000
         alt_mm = int(round(-depth * 1000))
+        cms = [int(round(max(-300.0, min(300.0, v)) * 100)) for v in (vn, ve, vd)]
         self._conn.mav.global_position_int_send(
-            ms, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, alt_mm, 0, 0, 0, hdg
+            self._boot_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, alt_mm, *cms, hdg
         )
+
+    def _send_vfr_hud(self) -> None:
+        with self._lock:
+            p, (vn, ve, vd) = self.pose, self.velocity
+            depth, heave = self._depth(), self.channels[ARDUSUB_CHANNELS["heave"] - 1]
+        heading = int(round(math.degrees(ned_yaw(p.heading)))) % 360
+        throttle = int(max(0, min(100, round(50 + 50 * (heave - PWM_NEUTRAL) / 400))))
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        self._conn.mav.vfr_hud_send(speed, math.hypot(vn, ve), heading, throttle, -depth, -vd)
+
+    def _send_scaled_pressure(self) -> None:
+        with self._lock:
+            depth = self._depth()
+        hpa = water_pressure_hpa(depth, self.config.specific_gravity)
+        self._conn.mav.scaled_pressure_send(self._boot_ms(), hpa, 0.0, WATER_TEMP_CDEG)
 
     def _inputs(self, now: float) -> tuple[float, float, float]:
         """(yaw, pitch, surge) commands decoded from the held channels (neutral if stale)."""
         if now - self._last_override > self.config.pilot_timeout_s:
             self.channels = [PWM_NEUTRAL] * 8
+            if self.armed and not self.pilot_lost:
+                self.pilot_lost = True  # ArduSub's pilot-input failsafe, once per loss
+                if self._conn is not None and not self.link_cut:
+                    from pymavlink import mavutil
+
+                    self._statustext(mavutil.mavlink.MAV_SEVERITY_CRITICAL, "Lost manual control")
         ch = self.channels
         cfg = self.config.pwm
         return (
@@ -375,14 +723,18 @@ class SimVehicle:
             self.sim_time += dt
             if self.armed:
                 per = dt / vc.period_s
-                heading = (p.heading - yaw_c * math.radians(vc.actions.yaw_delta_deg) * per) % (
-                    2 * math.pi
-                )
+                turn = yaw_c * math.radians(vc.actions.yaw_delta_deg) * per
+                max_turn = math.radians(vc.max_yaw_rate_dps) * dt  # the vehicle's yaw-rate limit
+                heading = (p.heading - float(np.clip(turn, -max_turn, max_turn))) % (2 * math.pi)
                 lim = math.radians(vc.max_pitch_deg)
                 pitch = p.pitch + pitch_c * math.radians(vc.actions.pitch_delta_deg) * per
                 pitch = float(np.clip(pitch, -lim, lim))
                 turned = Pose(p.x, p.y, p.z, heading, pitch)
-                speed = min(5.0, vc.speed_mps * surge_c / cfg.pwm.surge_command)
+                target = min(5.0, max(0.0, vc.speed_mps * surge_c / cfg.pwm.surge_command))
+                dv = vc.surge_accel_mps2 * dt  # the surge-acceleration limit: no instant stop
+                speed = self.surge_speed = float(
+                    np.clip(target, self.surge_speed - dv, self.surge_speed + dv)
+                )
                 if speed > 1e-6:
                     res = step(self.site, turned, HOLD, replace(vc, speed_mps=speed, period_s=dt))
                 else:
@@ -390,6 +742,9 @@ class SimVehicle:
                     res = StepResult(turned, xyz, False, False)
                 self.pose = res.pose
                 self._accumulate(res, dt)
+            else:
+                self.surge_speed = 0.0  # disarmed: the thrusters stop, the vehicle comes to rest
+            self._rates_and_battery(p, dt)
             self.trajectory.append(
                 {
                     "t": self.sim_time,
@@ -404,6 +759,21 @@ class SimVehicle:
                     "surge_c": surge_c,
                 }
             )
+
+    def _rates_and_battery(self, before: Pose, dt: float) -> None:
+        """Velocity (NED), pitch / yaw rates over the last physics step; battery drain."""
+        p = self.pose
+        if dt > 0:
+            self.velocity = ((p.y - before.y) / dt, (p.x - before.x) / dt, -(p.z - before.z) / dt)
+            d_yaw = ned_yaw(p.heading) - ned_yaw(before.heading)
+            d_yaw = math.atan2(math.sin(d_yaw), math.cos(d_yaw))
+            self.body_rates = ((p.pitch - before.pitch) / dt, d_yaw / dt)
+        b = self.config.battery
+        amps = b.idle_a
+        if self.armed:
+            amps += sum(b.thruster_max_a * abs(o) ** 1.5 for o in vectored_outputs(self.channels))
+        self.battery_current_a = amps
+        self.battery_used_mah += amps * dt / 3.6  # A·s → mAh
 
     def _accumulate(self, res: StepResult, dt: float) -> None:
         """Gather sub-steps into one StepResult per control period for the metrics."""
@@ -438,6 +808,15 @@ class SimVehicle:
             t0 = time.monotonic()
             self._render_once()
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def sonar_reading(self) -> float | None:
+        """The forward sonar's newest reading (a new ping every ``1/rate_hz`` s of sim time)."""
+        with self._lock:
+            t, value = self._sonar_last
+            if self.sim_time - t >= 1.0 / self._sonar.config.rate_hz:
+                value = self._sonar.measure(self.pose)
+                self._sonar_last = (self.sim_time, value)
+            return value
 
     def frame_png(self, after: int) -> tuple[int, float, bytes] | None:
         """The newest frame as PNG if its sequence number is above ``after``."""
@@ -559,15 +938,18 @@ def serve(cfg: SimServeConfig, stream=None) -> dict:
         stream.write(
             f"sim-vehicle on site {sim.site.name!r}: MAVLink {cfg.sim.connection}, "
             f"camera {sim.frame_url}/frame (deploy --source sim:127.0.0.1:{sim.frame_port}); "
-            "Ctrl-C stops\n"
+            + (f"sonar {cfg.sim.sonar} (Ping protocol); " if cfg.sim.sonar else "")
+            + "Ctrl-C stops\n"
         )
         stream.flush()
         end = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
         try:
-            while time.monotonic() < end:
+            while time.monotonic() < end and sim.failure is None:
                 time.sleep(min(0.1, max(0.0, end - time.monotonic())))
         except KeyboardInterrupt:
             stream.write("sim-vehicle: interrupted\n")
     if cfg.trajectory:
         sim.save(cfg.trajectory)
+    if sim.failure is not None:
+        raise UivnavError(f"sim-vehicle stopped: {sim.failure}")
     return sim.summary()

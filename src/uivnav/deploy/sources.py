@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uivnav.deploy.ros2_msgs import OwnNode, image_to_rgb, require_ros2
 from uivnav.errors import UivnavError
 
 log = logging.getLogger(__name__)
@@ -326,6 +327,50 @@ class FolderSource(FrameSource):
         return bool(self.files) and (time.monotonic() - self._t0) * self.fps >= len(self.files)
 
 
+class RosImageSource(FrameSource):
+    """Newest frame of a sensor_msgs/Image topic. Without a ``node`` it makes and spins its own
+    (for ``uivnav deploy --source ros2:/topic``)."""
+
+    name = "ros2"
+
+    def __init__(self, topic: str, node=None) -> None:
+        if not topic or not (topic[0] in "/~" or topic[0].isalpha()):
+            raise UivnavError(f"ROS 2 image topic {topic!r} is not a topic name")
+        self.topic = topic
+        self._node = node
+        self._own = None
+        self._lock = threading.Lock()
+        self._latest: tuple[float, np.ndarray] | None = None
+        self.error = ""
+
+    def open(self) -> None:
+        require_ros2()
+        from sensor_msgs.msg import Image
+
+        if self._node is None:
+            self._own = OwnNode("uivnav_camera")
+            self._node = self._own.node
+        self._node.create_subscription(Image, self.topic, self._on_image, 1)
+
+    def _on_image(self, msg) -> None:
+        try:
+            rgb = image_to_rgb(msg)
+        except UivnavError as exc:
+            self.error = str(exc)
+            return
+        with self._lock:
+            self._latest = (time.monotonic(), rgb)
+
+    def read(self) -> tuple[float, np.ndarray] | None:
+        with self._lock:
+            return self._latest
+
+    def close(self) -> None:
+        if self._own is not None:
+            self._own.close()
+            self._own = None
+
+
 def make_source(spec: str, fps: float = 0.5) -> FrameSource:
     """Build a source from its spec string (see the module docstring); ``fps`` paces folders."""
     if not isinstance(spec, str) or not spec.strip():
@@ -345,8 +390,6 @@ def make_source(spec: str, fps: float = 0.5) -> FrameSource:
             raise UivnavError(f"BlueOS source {spec!r} must look like blueos or blueos:5600")
         return BlueOSSource(int(port))
     if spec.startswith("ros2:"):
-        from uivnav.deploy.ros2_node import RosImageSource
-
         return RosImageSource(spec[5:])
     if spec.isdigit():
         return OpenCVSource(int(spec))

@@ -25,6 +25,7 @@ class VehicleStatus:
 
     ``attitude`` is (roll, pitch, yaw) in radians as the autopilot reports it (NED, yaw clockwise
     from north); ``position`` is local NED (north, east, down) metres where reported.
+    ``foreign_rc`` is non-empty while someone else's RC override is in effect (what differs).
     """
 
     connected: bool = False
@@ -34,6 +35,7 @@ class VehicleStatus:
     attitude: tuple[float, float, float] | None = None
     position: tuple[float, float, float] | None = None
     message: str = ""
+    foreign_rc: str = ""
 
 
 class VehicleInterface(ABC):

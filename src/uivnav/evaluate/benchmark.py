@@ -5,20 +5,25 @@ limits, stopping rules and metrics for all) in a worker process. ``run_benchmark
 ``out``:
 
 * ``metrics.csv`` — one row a run (site, method, seed, the metrics, how the run ended);
+* ``curves.csv`` — every run's coverage curve (site, method, seed, distance_m, ooi_imaged_share),
+  one point a control step (at most 2 m apart);
 * ``summary.json`` — per site and method the means (and standard deviations), and per method
   the mean over the oyster sites of its ``ooi_fraction`` (also ``ooi_distance_m`` and
   ``path_length_m``) relative to BCD's on the same site;
 * ``report.md`` — the tables, the command that made them and the paper's numbers beside ours;
-* ``trajectories_SITE.png`` (the paper's Fig. 4), ``trajectories.png`` (all sites) and
-  ``bars.png`` (the paper's Fig. 5); ``runs/SITE__METHOD__sSEED.npz`` (poses, path, actions).
+* ``trajectories_SITE.png`` (the paper's Fig. 4), ``trajectories.png`` (all sites),
+  ``bars.png`` (the paper's Fig. 5) and ``coverage.png`` (imaged share against distance);
+  ``runs/SITE__METHOD__sSEED.npz`` (poses, path, actions, surge, curve).
 
 Everything is written to a temporary folder beside ``out`` and moved into place at the end, so
 a folder that exists is complete.
 
-Distance budget: methods that stop by themselves (BCD) fly their whole plan; the others fly
-until ``budget_m`` metres of ground track, a collision, or leaving the site. The default budget
-is :data:`BUDGET_DIAGONALS` times the site's diagonal (144 m on the 60 m × 40 m reefs, 43 m in
-the pool). Every method flies every seed (BCD's seed sets where its lane grid lies).
+The survey protocol (docs/design.md): every method flies one distance budget of ground track —
+BCD's plan is cut at it, and ``bcd-full`` (BCD's whole plan) is a reference row beside it — and a
+run ends on a collision, on the budget, when the controller is done, or ``lost`` (far beyond the
+map; the world goes on as sand there). The default budget is :data:`BUDGET_DIAGONALS` times the
+site's diagonal (144 m on the 60 m × 40 m reefs, 43 m in the pool). Every method flies every seed
+(BCD's seed sets where its lane grid lies).
 
 Methods come from :data:`METHODS`: a name maps to a :class:`MethodSpec` whose ``factory`` (a
 callable or a lazily imported ``"module:function"``) builds a controller from a
@@ -31,24 +36,23 @@ from __future__ import annotations
 import importlib
 import json
 import math
-import multiprocessing
 import os
 import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from uivnav.errors import UivnavError
+from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
+from uivnav.parallel.tasks import RayConfig
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.vehicle import VehicleConfig
 from uivnav.sim.world import OOI, SiteMap, load_site
 
-BUDGET_DIAGONALS = 2.0
 GENERATED_SEED = 90000  # generated validation site k is generate_site(default_rng(90000 + k))
 GENERATED_SIZES_M = ((60.0, 40.0), (40.0, 30.0))  # alternating: the scenarios' size, training's
 TANK_SEED = 95000  # generated validation tank k is generate_tank(default_rng(95000 + k))
@@ -56,12 +60,17 @@ METRIC_COLUMNS = (
     "path_length_m",
     "ooi_distance_m",
     "ooi_fraction",
-    "ooi_coverage",
+    "ooi_imaged_share",
     "site_coverage",
+    "distance_to_50_m",
+    "distance_to_80_m",
+    "distance_to_90_m",
+    "outside_m",
     "collisions",
-    "out_of_site",
     "steps",
+    "shield_interventions",
 )
+CURVE_COLUMNS = ("site", "method", "seed", "distance_m", "ooi_imaged_share")
 CSV_COLUMNS = (
     "site",
     "method",
@@ -72,12 +81,6 @@ CSV_COLUMNS = (
     "ooi_area_share",
     "wall_s",
 )
-# What the paper reports for UIVNav against BCD over its four oyster scenarios.
-PAPER = {
-    "ooi_fraction_vs_bcd": 1.36,  # "36% more oysters when traveling the same distances"
-    "ooi_distance_vs_bcd": 0.71,  # "29% less oyster data"
-    "path_length_vs_bcd": 0.30,  # "70% less distance"
-}
 
 
 # --- the method registry ------------------------------------------------------------------------
@@ -103,7 +106,7 @@ class MethodSpec:
     name: str
     description: str
     factory: Callable | str
-    uses_budget: bool = True
+    uses_budget: bool = True  # False only for a reference row that flies its whole plan
     check: Callable | str | None = None
     in_default: bool = True  # flown when no --methods are given
 
@@ -159,7 +162,14 @@ def register_method(spec: MethodSpec) -> None:
 register_method(
     MethodSpec(
         "bcd",
-        "boustrophedon coverage lawnmower given the boundary and obstacles",
+        "boustrophedon coverage lawnmower given the boundary and obstacles, cut at the budget",
+        _bcd,
+    )
+)
+register_method(
+    MethodSpec(
+        "bcd-full",
+        "reference: BCD's whole plan, whatever its length (not held to the budget)",
         _bcd,
         uses_budget=False,
     )
@@ -176,17 +186,25 @@ register_method(
 register_method(
     MethodSpec(
         "uivnav",
-        "UIVNav: trained depth + seg nets → IR → trained policy",
-        "uivnav.policy.navigator:uivnav_controller",
-        check="uivnav.policy.navigator:check_shipped_models",
+        "UIVNav as deploy flies it: trained nets → seen IR (survey memory) → trained policy",
+        "uivnav.policy.controllers:uivnav_controller",
+        check="uivnav.policy.controllers:check_shipped_models",
+    )
+)
+register_method(
+    MethodSpec(
+        "uivnav-paper",
+        "ablation: the paper's method alone, trained nets → IR → trained policy, no memory",
+        "uivnav.policy.controllers:paper_controller",
+        check="uivnav.policy.controllers:check_shipped_models",
     )
 )
 register_method(
     MethodSpec(
         "uivnav-gt-ir",
         "ablation: ground-truth IR → trained policy",
-        "uivnav.policy.navigator:gt_ir_controller",
-        check="uivnav.policy.navigator:check_shipped_models",
+        "uivnav.policy.controllers:gt_ir_controller",
+        check="uivnav.policy.controllers:check_shipped_models",
     )
 )
 register_method(
@@ -228,9 +246,11 @@ class BenchmarkConfig:
     camera_size: tuple[int, int] = (160, 120)
     usable_range_m: float = 10.0
     water: str | None = None
+    sonar: bool = False  # mount the forward sonar (uivnav.sim.sonar) on every vehicle
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     progress: bool = True
     command: str | None = None
+    ray: RayConfig | None = None  # run each (site, method, seed) as a Ray task there
 
     def __post_init__(self) -> None:
         for name in ("scenarios", "worlds", "methods"):
@@ -251,6 +271,10 @@ class BenchmarkConfig:
         if not self.usable_range_m > 0:
             raise UivnavError(f"usable_range_m must be positive, got {self.usable_range_m!r}")
         CameraConfig(width=self.camera_size[0], height=self.camera_size[1])
+        if self.water is not None:
+            from uivnav.sim.optics import water_type
+
+            water_type(self.water)
 
     @property
     def camera(self) -> CameraConfig:
@@ -272,6 +296,18 @@ class BenchmarkConfig:
         parts += ["--seeds", str(self.seeds)]
         if self.budget_m is not None:
             parts += ["--budget-m", f"{self.budget_m:g}"]
+        if self.water is not None:
+            parts += ["--water", self.water]
+        if self.sonar:
+            parts += ["--sonar"]
+        drift = self.vehicle.drift
+        for flag, value in (
+            ("--current-mps", drift.current_mps),
+            ("--speed-error", drift.speed_error),
+            ("--heading-noise-deg", drift.heading_noise_deg),
+        ):
+            if value:
+                parts += [flag, f"{value:g}"]
         parts += ["--out", self.out, "--workers", str(self.workers)]
         return " ".join(parts)
 
@@ -364,11 +400,13 @@ class _Task:
     usable_range_m: float
     water: str | None
     models_dir: str | None
+    sonar: bool = False
 
 
 def _fly_one(task: _Task) -> dict:
     """Fly one run (in a worker): its csv row and its trajectory."""
     from uivnav.sim.rollout import fly
+    from uivnav.sim.sonar import SonarConfig
 
     spec = METHODS[task.method]
     ctx = MethodContext(task.site, task.camera, task.vehicle, task.seed, task.models_dir)
@@ -382,6 +420,7 @@ def _fly_one(task: _Task) -> dict:
         budget_m=task.budget_m,
         seed=task.seed,
         usable_range_m=task.usable_range_m,
+        sonar=SonarConfig() if task.sonar else None,
     )
     row = {"site": task.site.name, "method": task.method, "seed": task.seed, **run.metrics}
     row.update(
@@ -395,6 +434,8 @@ def _fly_one(task: _Task) -> dict:
         "poses": run.poses.astype(np.float32),
         "path": run.path.astype(np.float32),
         "actions": run.actions.astype(np.int8),
+        "surge": run.surge.astype(np.float32),
+        "curve": run.curve.astype(np.float32),
     }
 
 
@@ -415,6 +456,7 @@ def _tasks(cfg: BenchmarkConfig, sites, specs) -> list[_Task]:
                         cfg.usable_range_m,
                         cfg.water,
                         cfg.models_dir,
+                        cfg.sonar,
                     )
                 )
     return tasks
@@ -426,29 +468,24 @@ def _single_threaded() -> None:
     os.environ["NUMBA_NUM_THREADS"] = "1"
 
 
-def _run_all(tasks: list[_Task], workers: int, progress: bool) -> list[dict]:
-    from tqdm import tqdm
+def _run_all(
+    tasks: list[_Task], workers: int, progress: bool, ray: RayConfig | None = None
+) -> list[dict]:
+    """Fly every task in worker processes (each renders single-threaded, so workers share the
+    cores) or as Ray tasks; a run that fails twice is reported and left out, the others kept."""
+    import sys
 
-    bar = tqdm(total=len(tasks), desc="benchmark", unit="run", disable=not progress)
-    results = []
-    try:
-        if workers == 1 or len(tasks) == 1:
-            for task in tasks:
-                results.append(_fly_one(task))
-                bar.update()
-        else:
-            # spawn, not fork: the parent may already run OpenMP/numba threads (a fork of such a
-            # process can hang); each worker renders single-threaded so workers share the cores
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(
-                max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_single_threaded
-            ) as pool:
-                futures = [pool.submit(_fly_one, task) for task in tasks]
-                for future in as_completed(futures):
-                    results.append(future.result())
-                    bar.update()
-    finally:
-        bar.close()
+    from uivnav.parallel.tasks import failure_report, run_all
+
+    names = [f"{t.site.name}/{t.method}/s{t.seed}" for t in tasks]
+    results, failed = run_all(
+        _fly_one, tasks, names, workers=workers, ray=ray, initializer=_single_threaded,
+        desc="benchmark", unit="run", progress=progress,
+    )  # fmt: skip
+    if failed and not results:
+        raise UivnavError(failure_report(failed, len(tasks)))
+    if failed:
+        print(f"warning: {failure_report(failed, len(tasks))}", file=sys.stderr)
     return results
 
 
@@ -469,9 +506,8 @@ def summarise(rows: list[dict], sites, specs, cfg: BenchmarkConfig) -> dict:
             mine = [r for r in rows if r["site"] == site.name and r["method"] == spec.name]
             stats = {"runs": len(mine), "flies_budget": spec.uses_budget}
             for col in METRIC_COLUMNS:
-                values = np.array([r[col] for r in mine], float)
-                stats[col] = float(values.mean())
-                stats[f"{col}_std"] = float(values.std())
+                values = np.array([np.nan if r[col] is None else r[col] for r in mine], float)
+                stats.update(_mean_std(col, values))
             stats["terminations"] = {
                 t: sum(r["termination"] == t for r in mine)
                 for t in sorted({r["termination"] for r in mine})
@@ -490,13 +526,23 @@ def summarise(rows: list[dict], sites, specs, cfg: BenchmarkConfig) -> dict:
                 per_site = []
                 for name in oyster_sites:
                     methods = summary["sites"][name]["methods"]
-                    base = methods["bcd"][col]
-                    if base > 0:
-                        per_site.append(methods[spec.name][col] / base)
+                    base, ours = methods["bcd"][col], methods[spec.name][col]
+                    if base is not None and ours is not None and base > 0:
+                        per_site.append(ours / base)
                 ratios[key] = float(np.mean(per_site)) if per_site else None
             ratios["sites"] = oyster_sites
             summary["headline"][spec.name] = ratios
     return summary
+
+
+def _mean_std(col: str, values: np.ndarray) -> dict:
+    """Mean and std of one metric over a method's runs on a site, over the runs where it is
+    defined (NaN: a collided run's fraction, a share on a site without OOI, a share never
+    reached); ``{col}_n`` counts those runs. None when no run defines it."""
+    ok = values[np.isfinite(values)]
+    if not ok.size:
+        return {col: None, f"{col}_std": None, f"{col}_n": 0}
+    return {col: float(ok.mean()), f"{col}_std": float(ok.std()), f"{col}_n": int(ok.size)}
 
 
 def run_benchmark(cfg: BenchmarkConfig) -> dict:
@@ -506,7 +552,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
     out = Path(cfg.out)
     tmp = _prepare_out(out)
     try:
-        results = _run_all(_tasks(cfg, sites, specs), cfg.workers, cfg.progress)
+        results = _run_all(_tasks(cfg, sites, specs), cfg.workers, cfg.progress, cfg.ray)
         order = {s.name: i for i, (s, _) in enumerate(sites)}
         rank = {s.name: i for i, s in enumerate(specs)}
         results.sort(
@@ -525,7 +571,12 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
 def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig) -> None:
     import pandas as pd
 
-    from uivnav.evaluate.plots import plot_bars, plot_trajectories, plot_trajectory_grid
+    from uivnav.evaluate.plots import (
+        plot_bars,
+        plot_coverage,
+        plot_trajectories,
+        plot_trajectory_grid,
+    )
     from uivnav.evaluate.report import write_report
 
     runs_dir = tmp / "runs"
@@ -537,8 +588,18 @@ def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig
             poses=r["poses"],
             path=r["path"],
             actions=r["actions"],
+            surge=r["surge"],
+            curve=r["curve"],
         )
     pd.DataFrame(rows, columns=list(CSV_COLUMNS)).to_csv(tmp / "metrics.csv", index=False)
+    curves = [
+        (r["row"]["site"], r["row"]["method"], r["row"]["seed"], float(d), float(share))
+        for r in results
+        for d, share in r["curve"]
+    ]
+    pd.DataFrame(curves, columns=list(CURVE_COLUMNS)).to_csv(
+        tmp / "curves.csv", index=False, float_format="%.4f"
+    )
     (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     first = {}
     for r in results:  # the lowest seed of each (site, method) is drawn
@@ -554,9 +615,10 @@ def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig
         plot_trajectories(site, flown, summary["sites"][site.name], tmp / name)
         figures.append(name)
     plot_trajectory_grid(
-        [s for s, _ in sites], first, [s.name for s in specs], tmp / "trajectories.png"
+        [s for s, _ in sites], first, [s.name for s in specs], tmp / "trajectories.png", summary
     )
     plot_bars(summary, [s.name for s in specs], tmp / "bars.png")
+    plot_coverage(summary, results, [s.name for s in specs], tmp / "coverage.png")
     write_report(tmp / "report.md", summary, [s.name for s in specs], figures, cfg)
 
 

@@ -1,5 +1,7 @@
-"""Benchmark figures: trajectories over the top-down map (the paper's Fig. 4) and bar charts of
-distance travelled, distance over OOI and OOI fraction per method (the paper's Fig. 5)."""
+"""Benchmark figures: trajectories over the top-down map (the paper's Fig. 4), bar charts of
+distance travelled, distance over OOI and OOI fraction per method (the paper's Fig. 5) and
+coverage curves (OOI imaged share against distance flown). Every figure names its budget and
+carries its own keys, so it reads without the report."""
 
 from __future__ import annotations
 
@@ -9,6 +11,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap
 
@@ -18,9 +22,15 @@ METHOD_COLOURS = {
     "expert": "#2ca02c",
     "uivnav": "#d62728",
     "uivnav-gt-ir": "#9467bd",
+    "bcd-full": "#aec7e8",
+    "uivnav-paper": "#ff9896",
 }
 _SPARE = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
-_ENDED_BADLY = ("collision", "out_of_site")
+_ENDED_BADLY = ("collision", "lost")
+REFERENCE_METHODS = ("bcd-full",)  # not held to the budget: drawn dashed
+# The top-down map's colours for the class key (the flat fallback map uses them too).
+MAP_KEY = {"sand": (222, 205, 160), "oyster": (112, 92, 72), "rock": (92, 98, 104)}
+OBSTACLE_COLOUR = (150, 42, 30)
 
 
 def method_colour(name: str, order: list[str]) -> str:
@@ -34,9 +44,9 @@ def site_image(site: SiteMap) -> np.ndarray:
     try:
         from uivnav.sim.render import topdown_image
     except ImportError:
-        img = np.full(site.classes.shape + (3,), (222, 205, 160), np.uint8)
-        img[site.classes == OOI] = (112, 92, 72) if site.ooi == "oyster" else (92, 98, 104)
-        img[site.classes == OBSTACLE] = (150, 42, 30)
+        img = np.full(site.classes.shape + (3,), MAP_KEY["sand"], np.uint8)
+        img[site.classes == OOI] = MAP_KEY[site.ooi]
+        img[site.classes == OBSTACLE] = OBSTACLE_COLOUR
         return img
     return topdown_image(site, scale=1)
 
@@ -61,6 +71,28 @@ def _draw_site(ax, site: SiteMap, flown: dict, order: list[str], labels: dict | 
     ax.set_aspect("equal")
 
 
+def map_key(ooi: str) -> list:
+    """Legend handles for the map's classes and the trajectory markers."""
+
+    def rgb(c):
+        return tuple(v / 255 for v in c)
+
+    return [
+        Patch(color=rgb(MAP_KEY["sand"]), label="sand"),
+        Patch(color=rgb(MAP_KEY[ooi]), label=f"OOI ({ooi})"),
+        Patch(color=rgb(OBSTACLE_COLOUR), label="obstacle"),
+        Line2D([], [], ls="", marker="*", color="yellow", mec="black", ms=11, label="start"),
+        Line2D([], [], ls="", marker="o", color="grey", mec="white", ms=7, label="end"),
+        Line2D(
+            [], [], ls="", marker="X", color="grey", mec="white", ms=8, label="collision / lost"
+        ),
+    ]
+
+
+def _budget_text(site_summary: dict) -> str:
+    return f"budget {site_summary['budget_m']:.0f} m"
+
+
 def plot_trajectories(site: SiteMap, flown: dict, site_summary: dict, path: Path) -> None:
     """One site: each method's first-seed trajectory over the map, that run's metrics in the
     legend."""
@@ -68,9 +100,12 @@ def plot_trajectories(site: SiteMap, flown: dict, site_summary: dict, path: Path
     labels = {}
     for name in order:
         m = flown[name]["row"]
+        fraction = "collided" if m["ooi_fraction"] is None else f"{m['ooi_fraction']:.0%}"
+        imaged = m["ooi_imaged_share"]
+        imaged = "" if imaged is None else f", OOI imaged {imaged:.0%}"
         labels[name] = (
-            f"{name} (seed {m['seed']}): {m['path_length_m']:.0f} m, {m['ooi_fraction']:.0%} over "
-            f"OOI, site seen {m['site_coverage']:.0%}, ended by {m['termination']}"
+            f"{name} (seed {m['seed']}): {m['path_length_m']:.0f} m, OOI fraction {fraction}"
+            f"{imaged}, ended by {m['termination']}"
         )
     width = 9.0
     fig = Figure(figsize=(width, width * site.height_m / site.width_m + 1.4))
@@ -79,18 +114,21 @@ def plot_trajectories(site: SiteMap, flown: dict, site_summary: dict, path: Path
     _draw_site(ax, site, flown, order, labels)
     share = site_summary["ooi_area_share"]
     ax.set_title(
-        f"{site.name} ({site.ooi}, {share:.0%} of the free area is OOI): first-seed trajectories "
-        "(★ start, ● end, ✕ collision / left site)",
+        f"{site.name} ({site.ooi}, {share:.0%} of the free area is OOI, "
+        f"{_budget_text(site_summary)}): first-seed trajectories",
         fontsize=9,
     )
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=1, fontsize=8, frameon=False)
+    fig.legend(handles=map_key(site.ooi), loc="upper right", fontsize=7, ncol=6, frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
 
-def plot_trajectory_grid(sites: list[SiteMap], first: dict, order: list[str], path: Path) -> None:
+def plot_trajectory_grid(
+    sites: list[SiteMap], first: dict, order: list[str], path: Path, summary: dict
+) -> None:
     """All sites side by side, each with every method's first-seed trajectory."""
     cols = min(3, len(sites))
     rows = math.ceil(len(sites) / cols)
@@ -100,46 +138,147 @@ def plot_trajectory_grid(sites: list[SiteMap], first: dict, order: list[str], pa
         ax = fig.add_subplot(rows, cols, i + 1)
         flown = {m: first[(site.name, m)] for m in order if (site.name, m) in first}
         _draw_site(ax, site, flown, order, None)
-        ax.set_title(site.name, fontsize=10)
+        ax.set_title(f"{site.name} ({_budget_text(summary['sites'][site.name])})", fontsize=10)
+        ax.set_xlabel("x east (m)", fontsize=7)
+        ax.set_ylabel("y north (m)", fontsize=7)
         ax.tick_params(labelsize=7)
-    handles = [fig.axes[0].plot([], [], "-", color=method_colour(m, order), lw=2)[0] for m in order]
-    fig.legend(handles, order, loc="lower center", ncol=len(order), frameon=False)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    handles = [Line2D([], [], color=method_colour(m, order), lw=2, label=m) for m in order]
+    keys = map_key("oyster")[:1] + map_key("oyster")[1:2] + map_key("rock")[1:]
+    fig.legend(
+        handles=handles + keys,
+        loc="lower center",
+        ncol=min(8, len(handles) + len(keys)),
+        fontsize=8,
+        frameon=False,
+    )
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=90)
 
 
 def plot_bars(summary: dict, order: list[str], path: Path) -> None:
-    """Distance travelled, distance over OOI and OOI fraction per site and method (mean ± std)."""
+    """Distance travelled, distance over OOI, OOI fraction and OOI imaged share per site and
+    method (mean ± std over seeds); a red ✕ with its count marks a site where runs collided."""
     sites = list(summary["sites"])
     panels = (
         ("path_length_m", "distance travelled (m)"),
         ("ooi_distance_m", "distance over OOI (m)"),
-        ("ooi_fraction", "OOI fraction of the path"),
+        ("ooi_fraction", "OOI fraction (over the budget)"),
+        ("ooi_imaged_share", "OOI imaged share"),
     )
-    fig = Figure(figsize=(max(8.0, 1.3 * len(sites) * 3), 3.6))
+    fig = Figure(figsize=(max(10.0, 1.2 * len(sites) * 4), 4.2))
     FigureCanvasAgg(fig)
     width = 0.8 / max(len(order), 1)
     x = np.arange(len(sites))
+    budgets = sorted({round(summary["sites"][s]["budget_m"]) for s in sites})
     for k, (col, title) in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), k + 1)
+        top = 0.0
         for j, name in enumerate(order):
             stats = [summary["sites"][s]["methods"].get(name) for s in sites]
-            mean = [st[col] if st else np.nan for st in stats]
-            std = [st[f"{col}_std"] if st else 0.0 for st in stats]
+            mean = np.array([st[col] if st and st[col] is not None else np.nan for st in stats])
+            std = np.array([st[f"{col}_std"] or 0.0 if st else 0.0 for st in stats])
+            xs = x + (j - (len(order) - 1) / 2) * width
             ax.bar(
-                x + (j - (len(order) - 1) / 2) * width,
-                mean,
-                width,
-                yerr=std,
-                color=method_colour(name, order),
-                label=name,
-                capsize=2,
+                xs, mean, width, yerr=std, color=method_colour(name, order), label=name, capsize=2
             )
+            top = max(top, float(np.nanmax(np.append(mean + std, 0.0))))
+            for xi, st, top_i in zip(xs, stats, np.nan_to_num(mean + std), strict=True):
+                crashed = round(st["collisions"] * st["runs"]) if st else 0
+                if crashed:
+                    ax.annotate(
+                        f"✕{crashed}",
+                        (xi, top_i),
+                        xytext=(0, 2),
+                        textcoords="offset points",
+                        ha="center",
+                        va="bottom",
+                        color="red",
+                        fontsize=7,
+                        fontweight="bold",
+                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none"},
+                    )
         ax.set_xticks(x)
         ax.set_xticklabels(sites, rotation=30, ha="right", fontsize=8)
         ax.set_title(title, fontsize=10)
-        if col == "ooi_fraction":
-            ax.set_ylim(0, 1)
-    fig.axes[0].legend(fontsize=8)
-    fig.tight_layout()
+        ax.set_ylabel(title, fontsize=8)
+        if col in ("ooi_fraction", "ooi_imaged_share"):
+            ax.set_ylim(0, 1.05)
+    handles = [Patch(color=method_colour(m, order), label=m) for m in order]
+    handles.append(Line2D([], [], ls="", marker="$✕$", color="red", label="✕n: n runs collided"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(
+        f"Per site and method, mean ± std over seeds; budget {', '.join(map(str, budgets))} m",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
     fig.savefig(path, dpi=100)
+
+
+def plot_coverage(summary: dict, results: list[dict], order: list[str], path: Path) -> None:
+    """Per site, OOI imaged share against distance flown for every method: the mean over seeds
+    (a run that ended early holds its last share) and the band from the lowest to the highest
+    seed; the budget is drawn as a dashed line."""
+    sites = [s for s, e in summary["sites"].items() if e["methods"] and _has_ooi(results, s)]
+    if not sites:
+        return
+    cols = min(3, len(sites))
+    rows = math.ceil(len(sites) / cols)
+    fig = Figure(figsize=(5.0 * cols, 3.6 * rows + 0.7))
+    FigureCanvasAgg(fig)
+    for i, site in enumerate(sites):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        budget = summary["sites"][site]["budget_m"]
+        longest = budget
+        for name in order:
+            curves = [
+                r["curve"]
+                for r in results
+                if r["row"]["site"] == site and r["row"]["method"] == name
+            ]
+            if not curves:
+                continue
+            end = max(float(c[-1, 0]) for c in curves if len(c))
+            longest = max(longest, end)
+            grid = np.linspace(0.0, end, 200)
+            shares = np.array([_share_at(c, grid) for c in curves])
+            colour = method_colour(name, order)
+            style = "--" if name in REFERENCE_METHODS else "-"
+            ax.plot(grid, shares.mean(axis=0), style, color=colour, lw=1.6, label=name)
+            if len(curves) > 1:
+                ax.fill_between(
+                    grid, shares.min(axis=0), shares.max(axis=0), color=colour, alpha=0.15
+                )
+        ax.axvline(budget, color="black", ls="--", lw=0.8)
+        ax.set_xlim(0, longest)
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"{site} (budget {budget:.0f} m)", fontsize=10)
+        ax.set_xlabel("distance flown (m)", fontsize=8)
+        ax.set_ylabel("OOI imaged share", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    handles = [
+        Line2D([], [], ls="--" if m in REFERENCE_METHODS else "-", color=method_colour(m, order),
+               lw=2, label=m)
+        for m in order
+    ]  # fmt: skip
+    handles.append(Line2D([], [], color="black", ls="--", lw=0.8, label="budget"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(
+        "Distinct OOI imaged (occlusion respected, within 10 m) against distance flown: "
+        "mean over seeds, band = lowest to highest seed",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    fig.savefig(path, dpi=90)
+
+
+def _has_ooi(results: list[dict], site: str) -> bool:
+    return any(
+        r["row"]["site"] == site and r["row"]["ooi_imaged_share"] is not None for r in results
+    )
+
+
+def _share_at(curve: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """A run's imaged share at each distance of ``grid`` (a step function held past its end)."""
+    idx = np.searchsorted(curve[:, 0], grid, side="right") - 1
+    return np.where(idx >= 0, curve[np.maximum(idx, 0), 1], 0.0)

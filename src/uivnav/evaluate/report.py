@@ -5,12 +5,31 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
+
 # The project's targets for UIVNav's OOI fraction (the paper's average is 1.36× BCD).
 TARGETS = {"oyster": {"bcd": 1.5, "bb": 2.0}, "rock": {"bcd": 1.36}}
 
 
 def _pct(value: float | None) -> str:
     return "–" if value is None else f"{value:.2f}×"
+
+
+def _num(value: float | None, fmt: str = ".3f") -> str:
+    """A mean for a table cell: – when no run defines it."""
+    return "–" if value is None else format(value, fmt)
+
+
+def _count(stats: dict, col: str) -> str:
+    """An event count as k/n runs (``stats[col]`` is the mean count a run)."""
+    return f"{round(stats[col] * stats['runs'])}/{stats['runs']}"
+
+
+def _reached(stats: dict, col: str) -> str:
+    """Mean distance to a share, over the runs that reached it, with how many did (k/n)."""
+    if stats[col] is None:
+        return f"– (0/{stats['runs']})"
+    return f"{stats[col]:.0f} ({stats[f'{col}_n']}/{stats['runs']})"
 
 
 def _uivnav_section(summary: dict) -> list[str]:
@@ -27,10 +46,10 @@ def _uivnav_section(summary: dict) -> list[str]:
         kind = "oyster" if site["oyster_site"] else "rock" if site["ooi"] == "rock" else ""
         cells = []
         for base in ("bcd", "bb"):
-            if base not in methods or not methods[base]["ooi_fraction"] > 0:
+            theirs = methods[base]["ooi_fraction"] if base in methods else None
+            if theirs is None or ours["ooi_fraction"] is None or not theirs > 0:
                 cells.append("–")
                 continue
-            theirs = methods[base]["ooi_fraction"]
             ratio = ours["ooi_fraction"] / theirs
             target = TARGETS.get(kind, {}).get(base)
             mark = "" if target is None else f" {'✓' if ratio >= target else '✗'} (≥ {target:g}×)"
@@ -40,12 +59,13 @@ def _uivnav_section(summary: dict) -> list[str]:
         crashed = round(ours["collisions"] * ours["runs"])
         collisions = f"{crashed}/{ours['runs']}" + (" ✗" if kind and crashed else "")
         gaps = [
-            f"{methods[other]['ooi_fraction']:.3f}" if other in methods else "–"
+            _num(methods[other]["ooi_fraction"]) if other in methods else "–"
             for other in ("uivnav-gt-ir", "expert")
         ]
+        lost = ours["terminations"].get("lost", 0)
         rows.append(
-            f"| {name} | {ours['ooi_fraction']:.3f} | {' | '.join(cells)} | {collisions} | "
-            f"{round(ours['out_of_site'] * ours['runs'])}/{ours['runs']} | {' | '.join(gaps)} |"
+            f"| {name} | {_num(ours['ooi_fraction'])} | {' | '.join(cells)} | {collisions} | "
+            f"{lost}/{ours['runs']} | {_num(ours['ooi_imaged_share'])} | {' | '.join(gaps)} |"
         )
     if not rows:
         return []
@@ -55,10 +75,11 @@ def _uivnav_section(summary: dict) -> list[str]:
         "uivnav's OOI fraction divided by BCD's and BB's (targets on the oyster sites of the "
         "headline: ≥ 1.5× BCD, ≥ 2× BB; rock sites: ≥ 1.36× BCD; zero collisions on both); "
         "uivnav-gt-ir (ground-truth IR) and expert beside it show what perception errors cost "
-        "and what imitation loses.",
+        "and what imitation loses. Fractions are means over the runs that did not collide.",
         "",
-        "| site | uivnav | ÷ BCD | ÷ BB | collisions | left site | uivnav-gt-ir | expert |",
-        "|---|---|---|---|---|---|---|---|",
+        "| site | uivnav OOI fraction | ÷ BCD | ÷ BB | collisions (runs) | lost (runs) "
+        "| uivnav OOI imaged | uivnav-gt-ir OOI fraction | expert OOI fraction |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
     ]
@@ -66,12 +87,10 @@ def _uivnav_section(summary: dict) -> list[str]:
 
 def write_report(path: Path, summary: dict, order: list[str], figures: list[str], cfg) -> None:
     """Write the markdown report (``cfg`` is the :class:`BenchmarkConfig`)."""
-    from uivnav.evaluate.benchmark import BUDGET_DIAGONALS, PAPER
-
     budget = (
         f"{cfg.budget_m:g} m on every site"
         if cfg.budget_m is not None
-        else f"{BUDGET_DIAGONALS:g} × each site's diagonal"
+        else f"{BUDGET_DIAGONALS:g} × each site's diagonal (stated per site below)"
     )
     lines = [
         "# UIVNav benchmark",
@@ -79,14 +98,19 @@ def write_report(path: Path, summary: dict, order: list[str], figures: list[str]
         f"Command: `{summary['command']}`",
         "",
         f"Methods: {', '.join(order)}. Seeds: {cfg.seeds} per site and method (BCD's seed places "
-        f"its lane grid). Distance budget: {budget}; BCD flies its whole plan. Camera "
+        f"its lane grid). Distance budget: {budget}, the same for every method — BCD's plan is "
+        "cut at it; `bcd-full`, BCD's whole plan, is a reference row. Leaving the map does not end "
+        "a run (the world goes on as sand); a run more than 20 m beyond it ends `lost`. Camera "
         f"{cfg.camera_size[0]}×{cfg.camera_size[1]}, usable imaging range "
         f"{cfg.usable_range_m:g} m.",
         "",
         "Metrics: *distance* is the ground track flown; *over OOI* the part of it above OOI "
-        'cells; *OOI fraction* their ratio (the paper\'s "percentage of oysters"); *OOI / site '
-        "seen* the share of OOI / free cells that entered the camera's view within the usable "
-        "range (occlusion ignored).",
+        "cells; *OOI fraction* = over OOI / max(distance, budget) (the paper's \"percentage of "
+        'oysters", never inflated by a short flight; empty for a run that collided, and averaged '
+        "over the runs that did not); *OOI imaged* the share of the site's distinct OOI area that "
+        "entered the camera's view within the usable range, occlusion by obstacles respected; "
+        "*to 80%* the distance flown when 80% was first imaged (mean over the runs that reached "
+        "it, with how many did); *outside* the distance flown beyond the map.",
         "",
     ]
     headline = summary.get("headline") or {}
@@ -121,25 +145,40 @@ def write_report(path: Path, summary: dict, order: list[str], figures: list[str]
             f"{site['ooi']} site, {site['size_m'][0]:g} m × {site['size_m'][1]:g} m, OOI "
             f"{site['ooi_area_share']:.1%} of the free area, budget {site['budget_m']:.0f} m.",
             "",
-            "| method | runs | distance (m) | over OOI (m) | OOI fraction | OOI seen | site seen "
-            "| collisions | left site | ended by |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| method | distance (m) | over OOI (m) | OOI fraction | OOI imaged | to 50% (m) "
+            "| to 80% (m) | to 90% (m) | outside (m) | collisions (runs) | ended by (runs) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for method in order:
             m = site["methods"].get(method)
             if m is None:
                 continue
             ended = ", ".join(f"{k} {v}" for k, v in m["terminations"].items())
+            fraction = (
+                "–"
+                if m["ooi_fraction"] is None
+                else f"{m['ooi_fraction']:.3f} ± {m['ooi_fraction_std']:.3f}"
+            )
             lines.append(
-                f"| {method} | {m['runs']}"
+                f"| {method}"
                 f" | {m['path_length_m']:.1f} ± {m['path_length_m_std']:.1f}"
                 f" | {m['ooi_distance_m']:.1f} ± {m['ooi_distance_m_std']:.1f}"
-                f" | {m['ooi_fraction']:.3f} ± {m['ooi_fraction_std']:.3f}"
-                f" | {m['ooi_coverage']:.3f} | {m['site_coverage']:.3f}"
-                f" | {m['collisions']:.2f} | {m['out_of_site']:.2f} | {ended} |"
+                f" | {fraction} | {_num(m['ooi_imaged_share'])}"
+                f" | {_reached(m, 'distance_to_50_m')} | {_reached(m, 'distance_to_80_m')}"
+                f" | {_reached(m, 'distance_to_90_m')} | {m['outside_m']:.1f}"
+                f" | {_count(m, 'collisions')} | {ended} |"
             )
         lines.append("")
         if name in figure_of:
             lines += [f"![{name} trajectories]({figure_of[name]})", ""]
-    lines += ["## Distances and OOI fraction", "", "![bars](bars.png)", ""]
+    lines += [
+        "## Distances, OOI fraction and OOI imaged",
+        "",
+        "![bars](bars.png)",
+        "",
+        "## Coverage curves",
+        "",
+        "![coverage](coverage.png)",
+        "",
+    ]
     path.write_text("\n".join(lines))

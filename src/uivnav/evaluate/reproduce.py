@@ -35,6 +35,7 @@ from pathlib import Path
 from uivnav.errors import UivnavError
 from uivnav.evaluate.stages import Stage, run_stages
 from uivnav.files import write_text
+from uivnav.parallel.tasks import RayConfig, connect
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
@@ -125,6 +126,7 @@ class ReproduceConfig:
     models_dir: str = str(MODELS_DIR)
     progress: bool = True
     command: str = ""
+    ray: RayConfig | None = None  # datasets, DAgger and benchmark as Ray tasks (same results)
     sizes: Profile = field(init=False)
 
     def __post_init__(self) -> None:
@@ -182,7 +184,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         def run(folder: Path) -> dict:
             make_dataset(DatasetConfig(
                 out=str(folder), sites=sites, frames=frames, ooi=ooi, seed=seed,
-                progress=cfg.progress, **size,
+                progress=cfg.progress, ray=cfg.ray, **size,
             ))  # fmt: skip
             return {"frames": sites * frames, "sites": sites}
 
@@ -206,7 +208,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
 
         make_dataset(DatasetConfig(
             out=str(folder), sites=p.policy_sites, tanks=policy_tanks, frames=p.policy_frames,
-            ooi="oyster", seed=cfg.seed + 3000, progress=cfg.progress, **size,
+            ooi="oyster", seed=cfg.seed + 3000, progress=cfg.progress, ray=cfg.ray, **size,
         ))  # fmt: skip
         nets = Perception.load(_onnx(root, "depth"), _onnx(root, "seg_oyster"))
         write_ir(folder, nets, progress=cfg.progress)
@@ -243,7 +245,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
                    "bf16": cfg.bf16 and cfg.device == "cpu"},
-            command=cfg.command, progress=cfg.progress,
+            command=cfg.command, progress=cfg.progress, ray=cfg.ray,
         ))  # fmt: skip
         return {"policy": str(Path(result.policy_path).resolve()), "rounds": result.rows}
 
@@ -257,7 +259,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             scenarios=list(p.benchmark_scenarios) or None, seeds=p.benchmark_seeds,
             budget_m=p.benchmark_budget_m, out=str(folder / "results"),
             models_dir=str(root / "models"), camera_size=(p.width, p.height),
-            progress=cfg.progress, command=cfg.command,
+            progress=cfg.progress, command=cfg.command, ray=cfg.ray,
         )  # fmt: skip
         summary = run_benchmark(bench)
         return {"summary": str(folder / "results" / "summary.json"), "headline": summary}
@@ -354,6 +356,8 @@ def ship(models: Path, dest: Path) -> None:
 
 def reproduce(cfg: ReproduceConfig) -> dict:
     """Run every stage (skipping current ones), write ``report.md``, optionally ship."""
+    if cfg.ray is not None:
+        connect(cfg.ray)  # a bad address or a missing Ray fails before anything is written
     root = Path(cfg.out)
     try:
         root.mkdir(parents=True, exist_ok=True)

@@ -1,9 +1,10 @@
 """``uivnav survey``: fly one controller over one site; write its map, metrics and a video.
 
-Outputs in ``out``: ``trajectory.png`` (the path over the top-down map), ``metrics.json`` and,
-with ``video``, an animation (GIF, or MP4 through OpenCV) showing side by side the camera frame,
-the IR the controller acted on (the trained nets' IR for ``uivnav``, the ground-truth IR for
-every other method) and the top-down map with the trajectory so far.
+Outputs in ``out``: ``trajectory.png`` (the path over the top-down map, with axes, keys and the
+run's metrics), ``metrics.json`` and, with ``video``, an animation (GIF, or MP4 through OpenCV)
+showing side by side, each panel labelled, the camera frame, the IR the controller acted on
+(recorded as it flew: the trained nets' seen IR for ``uivnav``, the ground-truth IR for every
+method without a Navigator) and the top-down map with the trajectory so far.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from uivnav.errors import UivnavError
-from uivnav.files import save_png, write_text
+from uivnav.files import write_text
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.world import SiteMap, load_site
 
@@ -43,8 +44,10 @@ class SurveyConfig:
     def __post_init__(self) -> None:
         if self.video is not None and Path(self.video).suffix.lower() not in VIDEO_SUFFIXES:
             raise UivnavError(f"video must end in one of {VIDEO_SUFFIXES}, got {self.video!r}")
-        if self.budget_m is not None and not self.budget_m > 0:
-            raise UivnavError(f"budget must be positive, got {self.budget_m!r}")
+        if self.budget_m is not None and not (self.budget_m > 0 and np.isfinite(self.budget_m)):
+            raise UivnavError(
+                f"budget_m must be a positive number of metres, got {self.budget_m!r}"
+            )
         if not 1 <= self.fps <= 60:
             raise UivnavError(f"fps must be in 1..60, got {self.fps}")
 
@@ -85,7 +88,7 @@ def survey(cfg: SurveyConfig) -> dict:
         raise UivnavError(f"cannot create output folder {str(out)!r} ({exc.strerror})") from None
     camera, vehicle = CameraConfig(), VehicleConfig()
     ctx = MethodContext(site, camera, vehicle, cfg.seed, cfg.models_dir)
-    controller = spec.build(ctx)
+    controller = _IrRecorder(spec.build(ctx))
     budget = cfg.budget_m or (default_budget_m(site) if spec.uses_budget else None)
     run = fly(
         site, controller, camera=camera, vehicle=vehicle, budget_m=budget, seed=cfg.seed,
@@ -94,15 +97,52 @@ def survey(cfg: SurveyConfig) -> dict:
     topdown = site_image(site)
     metrics = {**run.metrics, "termination": run.termination, "site": site.name,
                "controller": cfg.controller, "seed": cfg.seed, "budget_m": budget}  # fmt: skip
-    save_png(_map_with_path(topdown, site, run.path, run.poses[-1]), out / "trajectory.png")
+    _plot_run(site, run, metrics, out / "trajectory.png")
     write_text(out / "metrics.json", json.dumps(metrics, indent=2))
     if cfg.video:
         try:
-            write_video(Path(cfg.video), run, site, topdown, controller, camera.max_range_m,
+            write_video(Path(cfg.video), run, site, topdown, controller.irs, camera.max_range_m,
                         cfg.fps, cfg.progress)  # fmt: skip
         except OSError as exc:
             raise UivnavError(f"cannot write the video {cfg.video!r} ({exc.strerror})") from None
     return metrics
+
+
+class _IrRecorder:
+    """Wraps a controller and keeps the IR its Navigator built each step (None without one), so
+    the video shows what the policy saw, memory and all."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.irs = inner, []
+        self.name, self.needs_frames = inner.name, inner.needs_frames
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self, prior, start, vehicle, rng) -> None:
+        self.irs = []
+        self.inner.reset(prior, start, vehicle, rng)
+
+    def act(self, obs):
+        action = self.inner.act(obs)
+        navigator = getattr(self.inner, "navigator", None)
+        ir = None if navigator is None else navigator.last_ir
+        self.irs.append(None if ir is None else ir.copy())
+        return action
+
+    def done(self) -> bool:
+        return self.inner.done()
+
+
+def _plot_run(site: SiteMap, run, metrics: dict, path: Path) -> None:
+    """trajectory.png: the benchmark's trajectory figure for this one run."""
+    from uivnav.evaluate.plots import plot_trajectories
+
+    row = {**metrics, "seed": run.seed}
+    flown = {metrics["controller"]: {"path": run.path, "row": row}}
+    budget = metrics["budget_m"] or metrics["path_length_m"]
+    site_summary = {"ooi_area_share": site.area_share(1), "budget_m": budget}
+    plot_trajectories(site, flown, site_summary, path)
 
 
 def _to_px(site: SiteMap, img_shape, xy: np.ndarray) -> list[tuple[float, float]]:
@@ -133,18 +173,21 @@ def _map_with_path(topdown: np.ndarray, site: SiteMap, path: np.ndarray, pose) -
     return np.asarray(img)
 
 
-def _ir_of(frame, controller, max_depth_m: float) -> np.ndarray:
-    """The IR the controller saw: the Navigator's own, else the ground truth's."""
+def _ir_of(frame, ir, max_depth_m: float) -> np.ndarray:
+    """The IR the controller saw (recorded), else the ground truth's (no Navigator, or a frame
+    it held course on)."""
     from uivnav.perception.ir import segdepth
-    from uivnav.policy.navigator import BadFrame
 
-    navigator = getattr(controller, "navigator", None)
-    if navigator is not None:
-        try:
-            return navigator.ir_for(frame.rgb, (frame.depth, frame.seg))
-        except BadFrame:  # a frame the Navigator held course on: show the ground truth
-            pass
-    return segdepth(frame.depth, frame.seg, max_depth_m)
+    return ir if ir is not None else segdepth(frame.depth, frame.seg, max_depth_m)
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    """A panel with its caption in a dark band along the top."""
+    out = Image.fromarray(img)
+    draw = ImageDraw.Draw(out)
+    draw.rectangle((0, 0, out.width, 15), fill=(20, 20, 20))
+    draw.text((4, 2), text, fill=(255, 255, 255))
+    return np.asarray(out)
 
 
 def _fit(img: np.ndarray, height: int) -> np.ndarray:
@@ -153,28 +196,36 @@ def _fit(img: np.ndarray, height: int) -> np.ndarray:
 
 
 def video_frames(
-    run, site: SiteMap, topdown: np.ndarray, controller, max_depth_m: float, progress: bool = True
+    run, site: SiteMap, topdown: np.ndarray, irs: list, max_depth_m: float, progress: bool = True
 ):
-    """Panels (camera | IR | map so far), one per control step."""
+    """Panels (camera | IR | map so far), each labelled, one per control step."""
     from tqdm import tqdm
 
     small_map = _fit(topdown, PANEL_HEIGHT)
     for i, frame in enumerate(tqdm(run.frames, desc="video", disable=not progress)):
         track = run.poses[: i + 1, :3]
+        ir = irs[i] if i < len(irs) else None
+        flown = float(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1).sum())
         panel = [
-            _fit(frame.rgb, PANEL_HEIGHT),
-            _fit(_ir_of(frame, controller, max_depth_m), PANEL_HEIGHT),
-            _map_with_path(small_map, site, track, run.poses[i]),
+            _label(_fit(frame.rgb, PANEL_HEIGHT), f"{run.method}: camera, step {i}"),
+            _label(
+                _fit(_ir_of(frame, ir, max_depth_m), PANEL_HEIGHT),
+                "IR: OOI in colour by depth, rest grey",
+            ),  # fmt: skip
+            _label(
+                _map_with_path(small_map, site, track, run.poses[i]),
+                f"map: {flown:.0f} m flown (yellow), start square",
+            ),  # fmt: skip
         ]
         gap = np.full((PANEL_HEIGHT, 6, 3), 20, np.uint8)
         yield np.concatenate([panel[0], gap, panel[1], gap, panel[2]], axis=1)
 
 
 def write_video(
-    path: Path, run, site, topdown, controller, max_depth_m: float, fps: int, progress: bool
+    path: Path, run, site, topdown, irs: list, max_depth_m: float, fps: int, progress: bool
 ) -> Path:
     """Write the survey animation atomically (GIF with Pillow, MP4 with OpenCV)."""
-    frames = list(video_frames(run, site, topdown, controller, max_depth_m, progress))
+    frames = list(video_frames(run, site, topdown, irs, max_depth_m, progress))
     if not frames:
         raise UivnavError("the survey recorded no frames to animate")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -322,28 +322,45 @@ class ExpertController:
 
     Each step it labels the rendered frame's ground-truth depth and seg with the vehicle's
     pitch (its attitude sensor); it never uses the position. The survey altitude is the site's
-    start altitude (what the operator set) unless ``use_site_altitude`` is False.
+    start altitude (what the operator set) unless ``use_site_altitude`` is False. With
+    ``memory`` (the default) it scores paths by *new* OOI only: the same survey memory as the
+    Navigator's (:mod:`uivnav.perception.memory`, dead reckoning from its commands and the
+    attitude) turns OOI already imaged into background before it labels.
     """
 
     camera: CameraConfig = field(default_factory=CameraConfig)
     config: ExpertConfig = field(default_factory=ExpertConfig)
     use_site_altitude: bool = True
+    memory: bool = True
     name: str = "expert"
     needs_frames: bool = True
 
     def __post_init__(self) -> None:
         self._expert = Expert(self.camera, self.config)
+        self._memory = None
 
     def reset(self, prior, start, vehicle, rng) -> None:
+        from uivnav.perception.memory import MemoryConfig, SurveyMemory
+
         cfg = replace(self.config, step_m=vehicle.step_length_m)
         if self.use_site_altitude:
             cfg = replace(cfg, target_altitude_m=float(prior.start.altitude_m))
         self._expert = Expert(self.camera, cfg, vehicle.actions)
+        if self.memory:
+            mem = MemoryConfig(step_m=vehicle.step_length_m, max_pitch_deg=vehicle.max_pitch_deg)
+            self._memory = SurveyMemory(mem, self.camera, vehicle.actions)
 
     def act(self, obs) -> Action:
         if obs.depth is None or obs.seg is None:
             raise UivnavError("the expert controller needs depth and seg frames in observations")
-        return self._expert.label(obs.depth, obs.seg, obs.pose.pitch)
+        seg = obs.seg
+        if self._memory is not None:
+            seen = self._memory.observe(obs.depth, seg, obs.attitude)
+            seg = np.where(seen, 0, seg).astype(seg.dtype)
+        action = self._expert.label(obs.depth, seg, obs.pose.pitch)
+        if self._memory is not None:
+            self._memory.command(action)
+        return action
 
     def done(self) -> bool:
         return False

@@ -138,6 +138,7 @@ class LabelSession:
             raise KeyError(i)
         fid = self.dataset.frame_ids[i]
         try:
+            self._check_inside(fid, kind)
             if kind == "ir":
                 img = load_ir(self.dataset, fid, self.config.max_depth_m, self.config.cmap)
             else:
@@ -149,6 +150,14 @@ class LabelSession:
         buf = io.BytesIO()
         Image.fromarray(np.ascontiguousarray(img)).save(buf, format="PNG", compress_level=1)
         return buf.getvalue()
+
+    def _check_inside(self, fid: str, kind: str) -> None:
+        """Refuse to serve an image whose real path (links resolved) leaves the dataset."""
+        root = self.dataset.root.resolve()
+        kinds = ("ir",) if kind == "ir" and self.dataset.ir_dir else ("depth", "seg")
+        for k in kinds if kind == "ir" else (kind,):
+            if not self.dataset.path(k, fid).resolve().is_relative_to(root):
+                raise UivnavError(f"{k} image of frame {fid!r} lies outside the dataset folder")
 
     def state(self, annotator: str) -> dict:
         ids = self.dataset.frame_ids

@@ -1,9 +1,10 @@
 """Perception datasets: render frames from procedural sites, and read them back validated.
 
-The folder format is DESIGN.md's: ``frames.csv`` (one row per frame: id, world, seeds, pose,
-altitude, water parameters, image size), ``rgb/`` RGB PNG, ``depth/`` 16-bit PNG in millimetres,
-``seg/`` 8-bit PNG class ids, optional ``ir/``. Images are written atomically before their row
-is appended, so a crash leaves at most a partial last line, which the next run drops; rerunning
+The folder format is docs/design.md's (read and written by :mod:`uivnav.io`): ``frames.csv``
+(one row per frame: id, world, seeds, pose, altitude, water parameters, image size), ``rgb/`` RGB
+PNG, ``depth/`` 16-bit PNG in millimetres, ``seg/`` 8-bit PNG class ids, optional ``ir/``. Images
+are written atomically before their row is appended, so a crash leaves at most a partial last
+line, which the next append drops; rerunning
 the same command continues where it stopped and produces the same frames (site ``i`` and
 frame ``j`` draw from ``default_rng([seed, i, 101])`` and ``default_rng([seed, i, 202, j])``).
 """
@@ -11,40 +12,22 @@ frame ``j`` draw from ``default_rng([seed, i, 101])`` and ``default_rng([seed, i
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
-from PIL import Image, UnidentifiedImageError
-from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from uivnav.errors import UivnavError
 from uivnav.files import save_png
+from uivnav.io.frames import FRAMES_CSV, WATER_FIELDS, append_frames, read_frames
+from uivnav.io.images import read_depth, read_rgb, read_seg
+from uivnav.io.layout import frame_path, make_folders, write_frame
+from uivnav.parallel.tasks import RayConfig
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 
-FRAMES_CSV = "frames.csv"
-POSE_COLUMNS = ["x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "altitude_m"]
-WATER_FIELDS = ("beta_d", "beta_b", "b_inf", "k_d")
-WATER_COLUMNS = ["water"] + [f"water_{f}_{c}" for f in WATER_FIELDS for c in "rgb"]
-COLUMNS = [
-    "frame_id",
-    "world",
-    "site_index",
-    "ooi",
-    "site_seed",
-    "seed",
-    *POSE_COLUMNS,
-    *WATER_COLUMNS,
-    "width",
-    "height",
-    "max_range_m",
-]
-MM = 1000.0
-SEG_MAX_ID = 2
+MAX_SITE_M = 400.0  # a generated site's side; its grid has 0.1 m cells
 
 
 @dataclass(frozen=True)
@@ -66,6 +49,7 @@ class DatasetConfig:
     step_m: tuple[float, float] = (0.5, 1.5)
     clearance_m: float = 1.0  # horizontal distance kept from obstacles
     progress: bool = True
+    ray: RayConfig | None = None  # render each site as a Ray task there (docs/scale-out.md)
 
     def __post_init__(self) -> None:
         from uivnav.sim.world import OOI_KINDS
@@ -77,102 +61,27 @@ class DatasetConfig:
         if self.ooi not in OOI_KINDS:
             raise UivnavError(f"ooi must be one of {OOI_KINDS}, got {self.ooi!r}")
         lo, hi = self.altitude_m
-        if not 0.3 <= lo <= hi:
+        if not 0.3 <= lo <= hi < math.inf:
             raise UivnavError(f"altitude_m must be (low, high) with 0.3 ≤ low ≤ high, got {lo, hi}")
         if not 0 <= self.max_pitch_deg <= 60:
             raise UivnavError(f"max_pitch_deg must be in [0, 60], got {self.max_pitch_deg}")
-        if self.clearance_m < 0:
+        if not 0 <= self.clearance_m < math.inf:
             raise UivnavError(f"clearance_m must be ≥ 0, got {self.clearance_m}")
-        if not 0 < self.step_m[0] <= self.step_m[1]:
+        if not 0 < self.step_m[0] <= self.step_m[1] < math.inf:
             raise UivnavError(f"step_m must be (low, high) with 0 < low ≤ high, got {self.step_m}")
+        if not (8 <= self.width <= 4096 and 8 <= self.height <= 4096):
+            raise UivnavError(f"image size must be 8..4096 px, got {self.width}×{self.height}")
+        w, h = self.site_size_m
+        if not (8 <= w <= MAX_SITE_M and 8 <= h <= MAX_SITE_M):
+            raise UivnavError(
+                f"site_size_m must be 8..{MAX_SITE_M:g} m each way, got {w:g} × {h:g}"
+            )
 
 
 # --- reading ---------------------------------------------------------------------------------
 
 
-def _read_image(path: Path, what: str) -> Image.Image:
-    if not path.is_file():
-        raise UivnavError(f"{what} image {path} does not exist")
-    try:
-        img = Image.open(path)
-        img.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise UivnavError(f"{what} image {path} is corrupt or not a PNG ({exc})") from None
-    return img
-
-
-def _check_size(img: Image.Image, path: Path, what: str, size: tuple[int, int]) -> None:
-    if img.size != size:
-        raise UivnavError(
-            f"{what} image {path} is {img.size[0]}×{img.size[1]} px, expected {size[0]}×{size[1]}"
-        )
-
-
-def read_rgb(path: Path, size: tuple[int, int]) -> np.ndarray:
-    """An RGB PNG as ``uint8 (H, W, 3)``; ``size`` is (W, H)."""
-    img = _read_image(path, "RGB")
-    _check_size(img, path, "RGB", size)
-    if img.mode != "RGB":
-        raise UivnavError(f"RGB image {path} has mode {img.mode!r}, expected 8-bit 'RGB'")
-    return np.array(img)
-
-
-def read_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
-    """A 16-bit millimetre depth PNG as ``float32 (H, W)`` metres."""
-    img = _read_image(path, "depth")
-    _check_size(img, path, "depth", size)
-    arr = np.asarray(img)
-    if img.mode not in ("I;16", "I;16B", "I;16L", "I") or arr.dtype.itemsize < 2:
-        raise UivnavError(
-            f"depth image {path} is mode {img.mode!r}; expected a 16-bit greyscale PNG (mm)"
-        )
-    return arr.astype(np.float32) / MM
-
-
-def read_seg(path: Path, size: tuple[int, int]) -> np.ndarray:
-    """An 8-bit class-id PNG as ``uint8 (H, W)`` (ids 0 sand, 1 OOI, 2 obstacle)."""
-    img = _read_image(path, "seg")
-    _check_size(img, path, "seg", size)
-    if img.mode != "L":
-        raise UivnavError(f"seg image {path} has mode {img.mode!r}, expected 8-bit greyscale 'L'")
-    arr = np.asarray(img)
-    if arr.max(initial=0) > SEG_MAX_ID:
-        raise UivnavError(f"seg image {path} holds class id {arr.max()} > {SEG_MAX_ID}")
-    return arr
-
-
-def _repair_csv(path: Path) -> None:
-    """Drop a partial last line left by a crash mid-append."""
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-        with open(path, "r+b") as fh:
-            fh.truncate(cut)
-
-
-def read_frames_csv(root: str | Path):
-    """``frames.csv`` of a dataset folder as a pandas DataFrame (validated columns)."""
-    import pandas as pd
-
-    path = Path(root) / FRAMES_CSV
-    if not path.is_file():
-        raise UivnavError(f"{root} is not a dataset folder (no {FRAMES_CSV})")
-    _repair_csv(path)
-    try:
-        df = pd.read_csv(path, dtype={"world": str, "ooi": str, "water": str})
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise UivnavError(f"{path} is not a valid frames table ({exc})") from None
-    missing = [c for c in ("frame_id", "world", "width", "height") if c not in df.columns]
-    if missing:
-        raise UivnavError(f"{path} lacks the columns {missing}")
-    return df
-
-
-def frame_name(frame_id: int) -> str:
-    return f"{int(frame_id):06d}.png"
-
-
-class FrameDataset(Dataset):
+class FrameDataset:
     """Frames of a dataset folder; items are ``(rgb float32 (3,H,W) in [0,1], target (1,H,W))``.
 
     ``task="depth"``: target is depth in metres; ``task="seg"``: the OOI mask (1 where seg == 1).
@@ -188,7 +97,7 @@ class FrameDataset(Dataset):
             raise UivnavError(f"task must be 'depth' or 'seg', got {task!r}")
         self.root = Path(root)
         self.task = task
-        df = read_frames_csv(self.root) if frames is None else frames
+        df = read_frames(self.root, integer_ids=True) if frames is None else frames
         if ooi is not None:
             if "ooi" not in df.columns:
                 raise UivnavError(f"{self.root / FRAMES_CSV} has no 'ooi' column to filter by")
@@ -212,43 +121,71 @@ class FrameDataset(Dataset):
 
     @property
     def max_depth_m(self) -> float:
-        if "max_range_m" in self.frames.columns:
-            return float(self.frames["max_range_m"].max())
+        if "max_range_m" in self.frames.columns:  # own footage leaves it empty
+            top = float(self.frames["max_range_m"].max())
+            if math.isfinite(top):
+                return top
         return 20.0
 
     def read(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Frame ``i`` as ``(rgb uint8 HxWx3, depth float32 HxW metres, seg uint8 HxW)``."""
-        row = self.frames.iloc[i]
-        size = (int(row["width"]), int(row["height"]))
-        name = frame_name(row["frame_id"])
-        rgb = read_rgb(self.root / "rgb" / name, size)
-        depth = read_depth(self.root / "depth" / name, size)
-        seg = read_seg(self.root / "seg" / name, size)
+        fid, size = self._frame(i)
+        rgb = read_rgb(frame_path(self.root, "rgb", fid), size)
+        depth = read_depth(frame_path(self.root, "depth", fid), size)
+        seg = read_seg(frame_path(self.root, "seg", fid), size)
         return rgb, depth, seg
 
-    def _target(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        row = self.frames.iloc[i]
-        size = (int(row["width"]), int(row["height"]))
-        name = frame_name(row["frame_id"])
-        rgb = read_rgb(self.root / "rgb" / name, size)
-        if self.task == "depth":
-            return rgb, read_depth(self.root / "depth" / name, size)
-        return rgb, (read_seg(self.root / "seg" / name, size) == 1).astype(np.uint8)
+    def has(self, kind: str) -> bool:
+        """Whether the folder has the image folder ``kind`` (own footage has no ``depth/``, and
+        ``seg/`` only where masks were drawn)."""
+        return (self.root / kind).is_dir()
 
-    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def read_rgb(self, i: int) -> np.ndarray:
+        """Frame ``i``'s RGB, uint8 HxWx3."""
+        fid, size = self._frame(i)
+        return read_rgb(frame_path(self.root, "rgb", fid), size)
+
+    def read_seg(self, i: int) -> np.ndarray:
+        """Frame ``i``'s class ids, uint8 HxW."""
+        fid, size = self._frame(i)
+        return read_seg(frame_path(self.root, "seg", fid), size)
+
+    def _frame(self, i: int) -> tuple[int, tuple[int, int]]:
+        row = self.frames.iloc[i]
+        return int(row["frame_id"]), (int(row["width"]), int(row["height"]))
+
+    def _target(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        fid, size = self._frame(i)
+        rgb = read_rgb(frame_path(self.root, "rgb", fid), size)
+        if self.task == "depth":
+            return rgb, read_depth(frame_path(self.root, "depth", fid), size)
+        return rgb, (read_seg(frame_path(self.root, "seg", fid), size) == 1).astype(np.uint8)
+
+    def __getitem__(self, i: int):
+        """Item ``i`` as torch tensors (torch: the ``train`` extra)."""
+        import torch
+
         rgb, target = self._target(i)
         x = torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0)
         return x, torch.from_numpy(target.astype(np.float32))[None]
 
     def load(self, progress: bool = False, desc: str = "loading frames"):
-        """All frames in memory as :class:`uivnav.perception.train.Tensors` (one image size)."""
-        from uivnav.perception.train import Tensors
+        """All frames in memory as :class:`uivnav.perception.tensors.Tensors` (one image size;
+        torch: the ``train`` extra)."""
+        import torch
+
+        from uivnav.perception.tensors import Tensors
 
         sizes = set(zip(self.frames["width"], self.frames["height"], strict=True))
         if len(sizes) != 1:
             raise UivnavError(f"dataset {self.root} mixes image sizes {sorted(sizes)}")
         rgbs, targets, depths = [], [], []
+        ranged = self.task == "depth" or self.has("depth")  # masks of own footage: no depth
         for i in tqdm(range(len(self)), desc=desc, disable=not progress, leave=False):
+            if not ranged:
+                rgbs.append(self.read_rgb(i))
+                targets.append((self.read_seg(i) == 1).astype(np.uint8))
+                continue
             rgb, depth, seg = self.read(i)
             rgbs.append(rgb)
             if self.task == "depth":
@@ -260,39 +197,6 @@ class FrameDataset(Dataset):
         target_t = torch.from_numpy(np.stack(targets)[:, None])
         depth_m = torch.from_numpy(np.stack(depths)[:, None]) if depths else None
         return Tensors(rgb_t, target_t, self.sites(), depth_m)
-
-
-# --- writing ---------------------------------------------------------------------------------
-
-
-def write_frame(root: Path, frame_id: int, rgb, depth, seg) -> None:
-    """Write one frame's three PNGs atomically (depth as 16-bit millimetres)."""
-    name = frame_name(frame_id)
-    mm = np.clip(np.round(np.asarray(depth, np.float64) * MM), 0, 65535).astype(np.uint16)
-    save_png(np.ascontiguousarray(rgb, np.uint8), root / "rgb" / name)
-    save_png(mm, root / "depth" / name)
-    save_png(np.ascontiguousarray(seg, np.uint8), root / "seg" / name)
-
-
-def _append_rows(path: Path, rows: Sequence[dict]) -> None:
-    """Append rows to frames.csv in one write (with a header for a new file)."""
-    new = not path.exists() or path.stat().st_size == 0
-    lines = [",".join(COLUMNS)] if new else []
-    for r in rows:
-        lines.append(",".join(_csv_value(r[c]) for c in COLUMNS))
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write("\n".join(lines) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _csv_value(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    text = str(v)
-    if any(ch in text for ch in ',"\n'):
-        raise UivnavError(f"value {text!r} cannot be written to frames.csv")
-    return text
 
 
 def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int) -> list:
@@ -346,7 +250,7 @@ def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
     tools appended carry site_index −1 and are not checked)."""
     if not (root / FRAMES_CSV).exists():
         return {}, 0
-    df = read_frames_csv(root)
+    df = read_frames(root, integer_ids=True)
     if len(df) == 0:
         return {}, 0
     if "site_index" not in df.columns:
@@ -406,48 +310,68 @@ def _row(frame_id, site, index, site_seed, frame_seed, pose, alt, water, camera)
     return row
 
 
-def make_dataset(cfg: DatasetConfig) -> Path:
-    """Render ``(cfg.sites + cfg.tanks) × cfg.frames`` frames into ``cfg.out``; resumes an
-    interrupted run."""
+def _render_site(job: tuple[DatasetConfig, int, int]) -> list[tuple]:
+    """One task of :func:`make_dataset`: frames ``have``.. of site ``i`` as ``(rgb, depth, seg,
+    row)``, each row's frame id left for the writer (ids follow the order of the sites)."""
     from uivnav.sim.camera import CameraConfig
     from uivnav.sim.optics import random_water
     from uivnav.sim.render import Renderer
     from uivnav.sim.vehicle import altitude
 
-    root = Path(cfg.out)
-    for sub in ("rgb", "depth", "seg"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    csv = root / FRAMES_CSV
-    done, next_id = _frames_done(root, cfg)
+    cfg, i, have = job
     camera = CameraConfig(width=cfg.width, height=cfg.height)
-    n_sites = cfg.sites + cfg.tanks
-    bar = tqdm(total=n_sites * cfg.frames, desc="rendering frames", disable=not cfg.progress)
-    bar.update(sum(min(done.get(i, 0), cfg.frames) for i in range(n_sites)))
-    for i in range(n_sites):
-        have = done.get(i, 0)
-        if have >= cfg.frames:
+    site_rng = np.random.default_rng([cfg.seed, i, 101])
+    site_seed = int(site_rng.integers(1 << 31))
+    site = _site(cfg, i, site_seed)
+    water = random_water(site_rng)
+    poses = survey_trajectory(site, cfg, site_rng, cfg.frames)
+    renderer = Renderer(site, camera=camera, water=water, seed=site_seed)
+    frames = []
+    for j in range(have, cfg.frames):
+        frame_seed = int(np.random.default_rng([cfg.seed, i, 202, j]).integers(1 << 31))
+        frame = renderer.render(poses[j], np.random.default_rng(frame_seed))
+        alt = altitude(site, poses[j])
+        row = _row(None, site, i, site_seed, frame_seed, poses[j], alt, water, camera)
+        frames.append((frame.rgb, frame.depth, frame.seg, row))
+    return frames
+
+
+def make_dataset(cfg: DatasetConfig) -> Path:
+    """Render ``(cfg.sites + cfg.tanks) × cfg.frames`` frames into ``cfg.out``; resumes an
+    interrupted run. Each unfinished site is one task (in this process, or a Ray task with
+    ``cfg.ray``); sites are written in order, so the files do not depend on where they were
+    rendered. A site that fails twice is named in the error, after the others are written."""
+    from uivnav.parallel.tasks import connect, failure_report, run_tasks
+
+    if cfg.ray is not None:
+        connect(cfg.ray)  # a bad address or a missing Ray fails before anything is written
+    root = make_folders(cfg.out)
+    done, next_id = _frames_done(root, cfg)
+    todo = [i for i in range(cfg.sites + cfg.tanks) if done.get(i, 0) < cfg.frames]
+    jobs = [(cfg, i, done.get(i, 0)) for i in todo]
+    failed = []
+    for outcome in run_tasks(
+        _render_site, jobs, [_site_name(cfg, i) for i in todo], ray=cfg.ray, ordered=True,
+        desc="rendering sites", unit="site", progress=cfg.progress,
+    ):  # fmt: skip
+        if not outcome.ok:
+            failed.append(outcome)
             continue
-        site_rng = np.random.default_rng([cfg.seed, i, 101])
-        site_seed = int(site_rng.integers(1 << 31))
-        site = _site(cfg, i, site_seed)
-        water = random_water(site_rng)
-        poses = survey_trajectory(site, cfg, site_rng, cfg.frames)
-        renderer = Renderer(site, camera=camera, water=water, seed=site_seed)
         rows = []
-        for j in range(have, cfg.frames):
-            frame_seed = int(np.random.default_rng([cfg.seed, i, 202, j]).integers(1 << 31))
-            frame = renderer.render(poses[j], np.random.default_rng(frame_seed))
-            write_frame(root, next_id, frame.rgb, frame.depth, frame.seg)
-            alt = altitude(site, poses[j])
-            rows.append(_row(next_id, site, i, site_seed, frame_seed, poses[j], alt, water, camera))
+        for rgb, depth, seg, row in outcome.value:
+            write_frame(root, next_id, rgb, depth, seg)
+            rows.append({**row, "frame_id": next_id})
             next_id += 1
-            bar.update(1)
             if len(rows) >= 16:
-                _append_rows(csv, rows)
+                append_frames(root, rows)
                 rows = []
         if rows:
-            _append_rows(csv, rows)
-    bar.close()
+            append_frames(root, rows)
+    if failed:
+        raise UivnavError(
+            f"{failure_report(failed, len(jobs))}; the other sites are written: rerun the same "
+            "command to render the rest"
+        )
     return root
 
 
@@ -465,6 +389,8 @@ def write_ir(
     None uses the ground-truth depth and seg. ``max_depth_m``/``cmap`` default to the
     perception source's (ground truth: the dataset's max range and the default colormap).
     """
+    if max_depth_m is not None and not (math.isfinite(max_depth_m) and max_depth_m > 0):
+        raise UivnavError(f"max_depth_m must be a positive number of metres, got {max_depth_m!r}")
     ds = FrameDataset(root)
     if perception is not None:
         max_depth_m = max_depth_m or perception.max_depth_m
@@ -473,12 +399,20 @@ def write_ir(
     cmap = cmap or DEFAULT_CMAP
     if not subdir or "/" in subdir or subdir in ("rgb", "depth", "seg", ".", ".."):
         raise UivnavError(f"IR folder must be a new plain folder name, got {subdir!r}")
+    if perception is None and not ds.has("depth"):
+        raise UivnavError(
+            f"{ds.root} has no ground-truth depth/ (own footage?): give --depth-model and "
+            "--seg-model to build the IR from the nets"
+        )
     out = ds.root / subdir
     out.mkdir(exist_ok=True)
     for i in tqdm(range(len(ds)), desc=f"writing {subdir}/", disable=not progress):
-        rgb, depth, seg = ds.read(i)
-        if perception is not None:
-            depth, seg = perception.predict(rgb, (depth, seg))
+        if perception is not None and not perception.needs_truth:
+            depth, seg = perception.predict(ds.read_rgb(i))
+        else:
+            rgb, depth, seg = ds.read(i)
+            if perception is not None:
+                depth, seg = perception.predict(rgb, (depth, seg))
         ir = segdepth(depth, seg, max_depth_m, cmap)
-        save_png(ir, out / frame_name(ds.frames["frame_id"][i]))
+        save_png(ir, frame_path(ds.root, subdir, ds.frames["frame_id"][i]))
     return out

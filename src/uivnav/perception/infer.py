@@ -18,8 +18,8 @@
 
 from __future__ import annotations
 
+import math
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -271,155 +271,75 @@ def _check_rgb(rgb) -> np.ndarray:
     return rgb
 
 
-# --- measuring: speed, quality on a dataset, a picture per stage ----------------------------
+# --- measuring: quality on a dataset, a picture per stage ---------------------------------
 
 
-@dataclass(frozen=True)
-class PerceptionBench:
-    """``uivnav bench perception``: time depth + seg (ONNX Runtime) and the IR per frame."""
+class ObstacleDepthMetrics:
+    """Depth on obstacle pixels (seg 2) within the usable range: AbsRel, δ<1.25 and the share
+    predicted farther than 1.25× the truth — the dangerous error (the vehicle thinks it has
+    room)."""
 
-    depth_model: str | None = None  # None (with seg_model None): random-init quick nets
-    seg_model: str | None = None
-    preset: str = "quick"
-    width: int = 160
-    height: int = 120
-    frames: int = 200
-    warmup: int = 20
-    threads: int = 2
-    seed: int = 0
-    torch_baseline: bool = True  # also time eager torch (our nets only)
+    def __init__(self, usable_range_m: float) -> None:
+        self.usable = usable_range_m
+        self.n = 0
+        self.abs_rel = self.too_far = self.delta1 = 0.0
 
-    def __post_init__(self) -> None:
-        if (self.depth_model is None) != (self.seg_model is None):
-            raise UivnavError("give both --depth-model and --seg-model, or neither")
-        if self.frames < 5 or self.warmup < 0:
-            raise UivnavError(
-                f"frames must be ≥ 5 and warmup ≥ 0, got {self.frames}, {self.warmup}"
-            )
-        if min(self.width, self.height) < 8:
-            raise UivnavError(f"frame size must be ≥ 8 px, got {self.width}×{self.height}")
+    def add(self, pred: np.ndarray, gt: np.ndarray, seg: np.ndarray) -> None:
+        valid = (seg == 2) & (gt > 0) & (gt <= self.usable)
+        p = np.maximum(pred[valid].astype(np.float64), 1e-3)
+        g = gt[valid].astype(np.float64)
+        self.n += int(g.size)
+        self.abs_rel += float((np.abs(p - g) / g).sum())
+        self.too_far += float((p > 1.25 * g).sum())
+        self.delta1 += float((np.maximum(p / g, g / p) < 1.25).sum())
 
-
-def _stats_ms(times: list[float]) -> dict:
-    t = np.asarray(times) * 1e3
-    return {
-        "median": float(np.median(t)),
-        "p90": float(np.percentile(t, 90)),
-        "min": float(t.min()),
-    }
-
-
-def bench_perception(cfg: PerceptionBench) -> dict:
-    """Median / p90 / min milliseconds of perception (depth + seg), IR, and both, per frame."""
-    import platform
-
-    import onnxruntime as ort
-
-    load_before = os.getloadavg()[0]
-    if cfg.depth_model is None:
-        perc = Perception.random_init(cfg.preset, (cfg.height, cfg.width), cfg.seed, cfg.threads)
-        weights = "random-init"
-    else:
-        perc = Perception.load(cfg.depth_model, cfg.seg_model, threads=cfg.threads)
-        weights = {"depth": cfg.depth_model, "seg": cfg.seg_model}
-    rng = np.random.default_rng(cfg.seed)
-    frames = rng.integers(0, 256, (8, cfg.height, cfg.width, 3), dtype=np.uint8)
-    for i in range(cfg.warmup):
-        perc.predict(frames[i % len(frames)])
-    t_depth, t_seg, t_perc, t_ir = [], [], [], []
-    hw = (cfg.height, cfg.width)
-    for i in range(cfg.frames):
-        rgb = frames[i % len(frames)]
-        t0 = time.perf_counter()
-        depth = perc._depth(rgb, hw)
-        t1 = time.perf_counter()
-        seg = perc._seg(rgb, hw)
-        t2 = time.perf_counter()
-        segdepth(depth, seg, perc.max_depth_m, perc.cmap)
-        t3 = time.perf_counter()
-        t_depth.append(t1 - t0)
-        t_seg.append(t2 - t1)
-        t_perc.append(t2 - t0)
-        t_ir.append(t3 - t2)
-    perception, ir = _stats_ms(t_perc), _stats_ms(t_ir)
-    total = _stats_ms([a + b for a, b in zip(t_perc, t_ir, strict=True)])
-    result = {
-        "perception_ms": perception["median"],
-        "perception_p90_ms": perception["p90"],
-        "perception_min_ms": perception["min"],
-        "depth_ms": _stats_ms(t_depth)["median"],
-        "seg_ms": _stats_ms(t_seg)["median"],
-        "ir_ms": ir["median"],
-        "ir_p90_ms": ir["p90"],
-        "perception_ir_ms": total["median"],
-        "budget_ms": {"perception": 10.0, "ir": 1.0},
-        "within_budget": perception["median"] <= 10.0 and ir["median"] <= 1.0,
-        "frame": [cfg.width, cfg.height],
-        "frames_timed": cfg.frames,
-        "weights": weights,
-        "preset": cfg.preset if cfg.depth_model is None else None,
-        "runtime": f"onnxruntime {ort.__version__} CPU, intra_op_num_threads={cfg.threads}",
-        "cpu": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "load_avg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
-    }
-    if cfg.torch_baseline:
-        eager = _torch_eager_ms(cfg, frames)
-        if eager is not None:
-            result["torch_eager_ms"] = eager
-    return result
-
-
-def _torch_eager_ms(cfg: PerceptionBench, frames: np.ndarray) -> float | None:
-    """Median ms of depth + seg in eager torch (batch 1, same threads); None for foreign models."""
-    import torch
-
-    from uivnav.perception.nets import build, load_checkpoint, preset
-
-    if cfg.depth_model is None:
-        size = (cfg.height, cfg.width)
-        nets = [build(preset(cfg.preset, k, input_size=size), cfg.seed).eval() for k in ROLES]
-    elif all(str(p).endswith(".pt") for p in (cfg.depth_model, cfg.seg_model)):
-        nets = [
-            load_checkpoint(cfg.depth_model, "depth")[0],
-            load_checkpoint(cfg.seg_model, "seg")[0],
-        ]
-    else:
-        return None
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    times = []
-    try:
-        with torch.inference_mode():
-            for i in range(cfg.warmup + cfg.frames):
-                x = torch.from_numpy(frames[i % len(frames)]).permute(2, 0, 1)[None].float() / 255
-                t0 = time.perf_counter()
-                for net in nets:
-                    net(x)
-                if i >= cfg.warmup:
-                    times.append(time.perf_counter() - t0)
-    finally:
-        torch.set_num_threads(threads)
-    return _stats_ms(times)["median"]
+    def summary(self) -> dict:
+        n = max(self.n, 1)
+        return {
+            "abs_rel": self.abs_rel / n,
+            "too_far": self.too_far / n,
+            "delta1": self.delta1 / n,
+            "usable_range_m": self.usable,
+            "pixels": self.n,
+        }
 
 
 def evaluate_perception(
     perception: Perception, dataset: str | Path, usable_range_m: float = 10.0, progress=True
 ) -> dict:
-    """Depth and OOI metrics of ``perception`` (the run-time path) on every frame of a dataset."""
+    """Depth, obstacle-depth and OOI metrics of ``perception`` (the run-time path) on every
+    frame of a dataset. A dataset without ``depth/`` (own footage with hand-drawn masks in
+    ``seg/``) gets OOI metrics over all pixels only (``depth`` and ``obstacles`` None)."""
     import torch
     from tqdm import tqdm
 
     from uivnav.perception.dataset import FrameDataset
     from uivnav.perception.train import DepthMetrics, SegMetrics
 
+    if not (math.isfinite(usable_range_m) and usable_range_m > 0):
+        raise UivnavError(f"usable range must be a positive number of metres, got {usable_range_m}")
     ds = FrameDataset(dataset)
+    if not ds.has("seg"):
+        raise UivnavError(
+            f"{ds.root} has no seg/ masks to score (own footage: add masks with "
+            "`uivnav dataset --from-images DIR --masks MASKS`)"
+        )
+    ranged = ds.has("depth")
+    if perception.needs_truth and not ranged:
+        raise UivnavError(f"{ds.root} has no depth/: the ground-truth source cannot run on it")
     dm, sm = DepthMetrics(usable_range_m), SegMetrics(usable_range_m)
+    om = ObstacleDepthMetrics(usable_range_m)
     for i in tqdm(range(len(ds)), desc="evaluating", disable=not progress):
-        rgb, depth, seg = ds.read(i)
-        pd_, ps = perception.predict(rgb, (depth, seg))
-        gt_d = torch.from_numpy(depth)
-        dm.add(torch.from_numpy(pd_), gt_d)
+        if ranged:
+            rgb, depth, seg = ds.read(i)
+            pd_, ps = perception.predict(rgb, (depth, seg))
+            gt_d = torch.from_numpy(depth)
+            dm.add(torch.from_numpy(pd_), gt_d)
+            om.add(pd_, depth, seg)
+        else:
+            rgb, seg = ds.read_rgb(i), ds.read_seg(i)
+            pd_, ps = perception.predict(rgb)
+            gt_d = None
         sm.add(torch.from_numpy(ps.astype(np.float32) * 2 - 1), torch.from_numpy(seg == 1), gt_d)
     return {
         "dataset": str(dataset),
@@ -427,7 +347,8 @@ def evaluate_perception(
         "sites": len(set(ds.sites())),
         "oois": ds.oois(),
         "perception": perception.describe(),
-        "depth": dm.summary(),
+        "depth": dm.summary() if ranged else None,
+        "obstacles": om.summary() if ranged else None,
         "seg": sm.summary(),
     }
 

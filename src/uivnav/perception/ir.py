@@ -4,6 +4,10 @@
 pixel gets the grey ``(d, d, d)``; the two masked parts are summed into one ``uint8`` RGB image.
 ``d`` is quantised to 256 levels, ``i = floor(255·d + 0.5)``, and looked up in a precomputed
 table. The colormap must have no grey entry, so an OOI pixel never looks like a non-OOI one.
+
+The *seen* variant (the survey memory, :mod:`uivnav.perception.memory`): OOI pixels whose seabed
+point has already been imaged are drawn as background grey, apart from new OOI; Algorithm 1 is
+otherwise unchanged, so a policy trained on the paper's IR is drawn to new OOI only.
 """
 
 from __future__ import annotations
@@ -68,11 +72,13 @@ def segdepth(
     seg: np.ndarray,
     max_depth_m: float = 20.0,
     cmap: str = DEFAULT_CMAP,
+    seen: np.ndarray | None = None,
 ) -> np.ndarray:
     """Algorithm 1: the SegDepth image ``uint8 (..., H, W, 3)`` from depth (m) and class ids.
 
     ``depth`` and ``seg`` are ``(H, W)`` or a batch ``(N, H, W)`` of one shape; seg id 1 is the
-    OOI (ids 0 sand and 2 obstacle are both "not OOI").
+    OOI (ids 0 sand and 2 obstacle are both "not OOI"). ``seen`` (bool, the same shape): OOI
+    pixels already imaged, drawn as background (the seen variant).
     """
     depth = np.asarray(depth)
     seg = np.asarray(seg)
@@ -83,5 +89,11 @@ def segdepth(
     idx = depth_levels(depth, max_depth_m)
     # colormap(d)·[OOI] + (d, d, d)·[not OOI]: the masks are disjoint, so the sum is one lookup
     # in the stacked table, offset by 256 on OOI pixels.
-    idx += (seg == OOI_ID).astype(np.uint16) << 8
+    ooi = seg == OOI_ID
+    if seen is not None:
+        seen = np.asarray(seen, bool)
+        if seen.shape != seg.shape:
+            raise UivnavError(f"seen mask shape {seen.shape} differs from seg shape {seg.shape}")
+        ooi &= ~seen
+    idx += ooi.astype(np.uint16) << 8
     return np.take(_table(cmap), idx, axis=0)

@@ -13,7 +13,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 from uivnav.errors import UivnavError
+from uivnav.parallel.ddp import Dist, is_main_process, setup
 from uivnav.perception.losses import berhu_loss, soft_jaccard_loss
 from uivnav.perception.nets import (
     KINDS,
@@ -34,6 +35,7 @@ from uivnav.perception.nets import (
     read_checkpoint,
     save_checkpoint,
 )
+from uivnav.perception.tensors import Tensors
 
 USABLE_RANGE_M = 10.0
 PRESET_EPOCHS = {"tiny": 2, "quick": 15, "paper": 100}
@@ -63,6 +65,8 @@ class TrainConfig:
     device: str = "cpu"  # cpu | cuda
     threads: int | None = None
     restart: bool = False  # ignore an existing {task}_last.pt
+    init: str | None = None  # start from this .pt/.onnx net of ours (fine-tuning; frozen BN)
+    augment: bool = False  # photometric camera-response augmentation (perception/augment.py)
     progress: bool = True
     usable_range_m: float = USABLE_RANGE_M
     command: str = ""
@@ -96,37 +100,6 @@ class TrainConfig:
     @property
     def n_epochs(self) -> int:
         return self.epochs if self.epochs is not None else PRESET_EPOCHS[self.preset]
-
-
-@dataclass
-class Tensors:
-    """A preloaded split: ``rgb`` uint8 (N,3,H,W), ``target`` (N,1,H,W) metres or 0/1 OOI;
-    for segmentation optionally ``depth_m`` (N,1,H,W) float16, to score the usable range."""
-
-    rgb: torch.Tensor
-    target: torch.Tensor
-    sites: list[str] = field(default_factory=list)
-    depth_m: torch.Tensor | None = None
-
-    def __post_init__(self) -> None:
-        if self.rgb.ndim != 4 or self.rgb.shape[1] != 3 or self.rgb.dtype != torch.uint8:
-            raise UivnavError(f"rgb must be uint8 (N, 3, H, W), got {tuple(self.rgb.shape)}")
-        n, _, h, w = self.rgb.shape
-        if tuple(self.target.shape) != (n, 1, h, w):
-            raise UivnavError(
-                f"target shape {tuple(self.target.shape)} does not match rgb {(n, 1, h, w)}"
-            )
-
-    def __len__(self) -> int:
-        return int(self.rgb.shape[0])
-
-    def batch(self, idx: torch.Tensor, flip: torch.Tensor | None = None, device: str = "cpu"):
-        x = self.rgb[idx].to(device).float().div_(255.0)
-        y = self.target[idx].to(device).float()
-        if flip is not None and bool(flip.any()):
-            x[flip] = x[flip].flip(-1)
-            y[flip] = y[flip].flip(-1)
-        return x, y
 
 
 @dataclass
@@ -261,9 +234,15 @@ def evaluate(
 # --- the loop --------------------------------------------------------------------------------
 
 
-def _loss(kind: str, out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+def _loss(kind: str, out: torch.Tensor, y: torch.Tensor, ctx: Dist) -> torch.Tensor:
+    """The loss of this process's share, scaled so that the data-parallel average of the
+    gradients is the global batch's (one process: the plain loss)."""
     out = out.float()
-    return berhu_loss(out, y) if kind == "depth" else soft_jaccard_loss(out, y)
+    if not ctx.active:
+        return berhu_loss(out, y) if kind == "depth" else soft_jaccard_loss(out, y)
+    if kind == "depth":
+        return berhu_loss(out, y, batch_max=ctx.max) * ctx.share(len(y))
+    return soft_jaccard_loss(out, y, batch_sum=ctx.all_sum)
 
 
 def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
@@ -306,10 +285,17 @@ def fit(
         )
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    ctx = setup(cfg.device)  # under torchrun: one share of every batch (docs/scale-out.md)
+    device = ctx.device
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
-    model = build(net, cfg.seed).to(cfg.device)
+    model = build(net, cfg.seed)
+    if cfg.init:  # fine-tuning: the architecture is the init net's (train() takes it from there)
+        from uivnav.perception.finetune import init_weights
+
+        model.load_state_dict(init_weights(cfg.init, cfg.task)[1])
+    model = model.to(device)
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(optim, _lr_lambda(cfg))
     history: list[dict] = []
@@ -328,36 +314,49 @@ def fit(
     }
     model_path = out / f"{cfg.task}.pt"
     n = len(train_data)
+    net_ddp = ctx.wrap(model)  # model itself for one process
+    progress = cfg.progress and ctx.main
     for epoch in range(start_epoch, cfg.n_epochs):
         model.train()
+        if cfg.init:
+            from uivnav.perception.finetune import freeze_batchnorm
+
+            freeze_batchnorm(model)
         gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
         order = torch.randperm(n, generator=gen)
         flips = torch.rand(n, generator=gen) < 0.5
         total, seen = 0.0, 0
-        batches = range(0, n, cfg.batch_size)
         bar = tqdm(
-            batches,
+            ctx.batches(n, cfg.batch_size),
             desc=f"{cfg.task} epoch {epoch + 1}/{cfg.n_epochs}",
-            disable=not cfg.progress,
+            disable=not progress,
             leave=False,
         )
         for start in bar:
-            idx = order[start : start + cfg.batch_size]
-            x, y = train_data.batch(idx, flips[idx], cfg.device)
+            batch = order[start : start + cfg.batch_size]
+            idx = ctx.rows(batch)
+            x, y = train_data.batch(idx, flips[idx], device)
+            if cfg.augment:
+                from uivnav.perception.augment import camera_response
+
+                x = camera_response(x, gen)
             with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
-                pred = model(x)
-            loss = _loss(cfg.task, pred, y)
+                pred = net_ddp(x)
+            loss = _loss(cfg.task, pred, y, ctx)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
-            total += float(loss.detach()) * len(idx)
-            seen += len(idx)
+            total += ctx.mean_value(loss) * len(batch)
+            seen += len(batch)
             bar.set_postfix(loss=f"{total / seen:.4f}")
         lr = optim.param_groups[0]["lr"]
         sched.step()
-        metrics = evaluate(model, val_data, cfg.batch_size, cfg.usable_range_m, cfg.device)
+        if not ctx.main:  # rank 0 alone evaluates and writes; the others wait for its files
+            ctx.barrier()
+            continue
+        metrics = evaluate(model, val_data, cfg.batch_size, cfg.usable_range_m, device)
         history.append({"epoch": epoch + 1, "train_loss": total / seen, "lr": lr, **metrics})
-        if cfg.progress:
+        if progress:
             tqdm.write(f"{cfg.task} epoch {epoch + 1}: " + _fmt(history[-1]))
         done = Checkpoint(
             net,
@@ -379,7 +378,8 @@ def fit(
         save_checkpoint(model_path, model, done)
         if callback is not None:
             callback(epoch + 1, history[-1])
-    if not model_path.exists():  # finished run whose model file was removed: rewrite it
+        ctx.barrier()
+    if ctx.main and not model_path.exists():  # a finished run whose model file was removed
         done = Checkpoint(
             net, ooi, train={**record, "epochs_done": start_epoch, "history": history}
         )
@@ -388,7 +388,9 @@ def fit(
     return TrainResult(model_path, {k: v for k, v in metrics.items() if k != "lr"}, history)
 
 
-RESUME_KEYS = ("data", "ooi", "max_frames", "val_fraction", "seed", "batch_size", "lr")
+RESUME_KEYS = (
+    "data", "ooi", "max_frames", "val_fraction", "seed", "batch_size", "lr", "init", "augment",
+)  # fmt: skip
 
 
 def _resume(
@@ -463,6 +465,15 @@ def train(cfg: TrainConfig, callback: Callable[[int, dict], None] | None = None)
     arch = {k: v for k, v in (("widths", cfg.widths), ("stem_stride", cfg.stem_stride)) if v}
     size = (int(h), int(w))
     net = preset(cfg.preset, cfg.task, input_size=size, max_depth_m=full.max_depth_m, **arch)
+    if cfg.init:
+        from uivnav.perception.finetune import init_weights
+
+        net = init_weights(cfg.init, cfg.task)[0].config
+        if net.input_size != size:
+            raise UivnavError(
+                f"{cfg.init} takes {net.input_size[1]}×{net.input_size[0]} px frames, "
+                f"{cfg.data} has {size[1]}×{size[0]}"
+            )
     oois = full.oois()
     info = {
         "data": str(cfg.data),
@@ -472,6 +483,8 @@ def train(cfg: TrainConfig, callback: Callable[[int, dict], None] | None = None)
     }
     ooi = cfg.ooi or (oois[0] if len(oois) == 1 else None)
     result = fit(cfg, net, train_data, val_data, info, ooi, callback)
+    if not is_main_process():  # rank 0 exports; under torchrun the others are done
+        return result
     from uivnav.perception.onnx_io import export_checkpoint
 
     result.onnx = export_checkpoint(result.checkpoint)

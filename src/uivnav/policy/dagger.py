@@ -21,9 +21,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -31,11 +31,14 @@ import pandas as pd
 from tqdm import tqdm
 
 from uivnav.errors import UivnavError
-from uivnav.files import save_png
-from uivnav.label.labels import EXPERT_ANNOTATOR, append_labels, make_label
+from uivnav.io.frames import WATER_FIELDS, append_frames, next_frame_id
+from uivnav.io.labels import EXPERT_ANNOTATOR, append_labels, make_label
+from uivnav.io.layout import LABELS_FILE, make_folders, write_frame
+from uivnav.parallel.tasks import RayConfig, connect, failure_report, run_all, run_tasks
 from uivnav.perception.ir import segdepth
+from uivnav.policy.controllers import NavigatorController
 from uivnav.policy.model import load_checkpoint
-from uivnav.policy.navigator import Navigator, NavigatorController, shipped_models
+from uivnav.policy.navigator import Navigator, shipped_models
 from uivnav.policy.onnx_policy import PolicySession, export_onnx
 from uivnav.policy.train import TrainConfig, train_policy
 
@@ -71,6 +74,7 @@ class DaggerConfig:
     train: dict = field(default_factory=dict)  # extra TrainConfig fields (batch_size, lr, ...)
     command: str = ""
     progress: bool = True
+    ray: RayConfig | None = None  # fly each rollout as a Ray task there (docs/scale-out.md)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -174,38 +178,6 @@ class _Flyer:
         return run, site, site_seed, water, camera, vehicle
 
 
-def _next_frame_id(root: Path) -> int:
-    """One past the largest numeric frame id in frames.csv and labels.csv."""
-    ids = []
-    for name in ("frames.csv", "labels.csv"):
-        path = root / name
-        if path.is_file():
-            df = pd.read_csv(path, dtype=str)
-            if "frame_id" in df:
-                ids += [int(v) for v in df["frame_id"].dropna() if str(v).isdigit()]
-    return max(ids, default=-1) + 1
-
-
-def _append_frames_csv(path: Path, rows: list[dict]) -> None:
-    """Append rows under the file's own header (perception's columns for a new file)."""
-    from uivnav.perception.dataset import COLUMNS
-
-    if path.is_file() and path.stat().st_size > 0:
-        with open(path, encoding="utf-8") as f:
-            header = f.readline().strip().split(",")
-        lines = []
-    else:
-        header = list(COLUMNS)
-        lines = [",".join(header)]
-    for r in rows:
-        values = ("" if r.get(c) is None else r[c] for c in header)
-        lines.append(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in values))
-    with open(path, "a", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-
-
 def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_of) -> int:
     """Label a run's frames with the expert and append frames + labels to the dataset.
 
@@ -213,25 +185,22 @@ def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_of) 
     trained nets' with ``--controller nets``), the same kind the rest of ``ir/`` holds.
     """
     from uivnav.label.expert import Expert, ExpertConfig
-    from uivnav.perception.dataset import WATER_FIELDS, frame_name, write_frame
     from uivnav.sim.vehicle import Pose, altitude
 
-    for sub in ("rgb", "depth", "seg"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
+    make_folders(root)
     with_ir = (root / "ir").is_dir()
     expert_cfg = replace(
         ExpertConfig(), step_m=vehicle.step_length_m, target_altitude_m=site.start.altitude_m
     )
     expert = Expert(camera, expert_cfg, vehicle.actions)
-    next_id = _next_frame_id(root)
+    next_id = next_frame_id(root)
     rows, labels = [], []
     for j, frame in enumerate(run.frames):
         pose = Pose(*run.poses[j])
         action = expert.label(frame.depth, frame.seg, pose.pitch)
         fid = str(next_id)  # as `uivnav dataset` writes it; files are zero-padded
-        write_frame(root, next_id, frame.rgb, frame.depth, frame.seg)
-        if with_ir:
-            save_png(ir_of(frame), root / "ir" / frame_name(next_id))
+        ir = ir_of(frame) if with_ir else None
+        write_frame(root, next_id, frame.rgb, frame.depth, frame.seg, ir)
         row = {
             "frame_id": fid, "world": site.name, "site_index": -1, "ooi": site.ooi,
             "site_seed": site_seed, "seed": run.seed, "x_m": pose.x, "y_m": pose.y,
@@ -249,9 +218,38 @@ def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_of) 
         )
         next_id += 1
     if rows:
-        _append_frames_csv(root / "frames.csv", rows)
-        append_labels(root / "labels.csv", labels)
+        append_frames(root, rows)
+        append_labels(root / LABELS_FILE, labels)
     return len(rows)
+
+
+_worker: dict = {}  # a worker process's _Flyer and policy session, reused across its flights
+
+
+def _flight(job: tuple) -> tuple:
+    """One flight of a DAgger round (a task: in this process or a Ray worker): ``(run, site,
+    site_seed, water, camera, vehicle, irs, held_frames)``; ``irs`` holds the IR the policy saw
+    of each recorded frame when ``with_ir`` (the dataset keeps an ``ir/`` folder)."""
+    cfg, policy_onnx, stream, rnd, i, with_ir = job
+    key = (json.dumps(asdict(cfg), default=str), str(policy_onnx), policy_onnx.stat().st_mtime)
+    if _worker.get("key") != key:
+        flyer = _worker["flyer"] if _worker.get("cfg") == key[0] else _Flyer(cfg)
+        _worker.update(key=key, cfg=key[0], flyer=flyer, session=PolicySession(policy_onnx))
+    flyer, session = _worker["flyer"], _worker["session"]
+    flyer.held_frames = 0
+    record = stream == COLLECT_STREAM  # evaluation flights keep no frames
+    flown = flyer.fly(session, stream, rnd, i, record=record)
+    irs = [flyer.ir_of(f, session.meta.ir) for f in flown[0].frames] if record and with_ir else []
+    return (*flown, irs, flyer.held_frames)
+
+
+def _report(failed: list, total: int, none_left: bool) -> None:
+    """Name the flights that failed twice: an error when none is left, else a warning."""
+    if not failed:
+        return
+    if none_left:
+        raise UivnavError(failure_report(failed, total))
+    tqdm.write(f"warning: {failure_report(failed, total)}", file=sys.stderr)
 
 
 def run_dagger(cfg: DaggerConfig) -> DaggerResult:
@@ -259,6 +257,8 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
     root, out = Path(cfg.dataset), Path(cfg.out)
     if not root.is_dir():
         raise UivnavError(f"dataset folder {str(root)!r} does not exist")
+    if cfg.ray is not None:
+        connect(cfg.ray)  # a bad address or a missing Ray fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
 
     def train(run_dir: Path, init: Path | None, epochs: int | None) -> Path:
@@ -270,10 +270,9 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
         return train_policy(tc).policy_path
 
     policy_pt = Path(cfg.policy) if cfg.policy else train(out / "bc", None, None)
-    flyer = _Flyer(cfg)
+    with_ir = (root / "ir").is_dir()
     rows: list[dict] = []
     for rnd in range(cfg.rounds + 1):
-        session = PolicySession(_policy_onnx(policy_pt))
         _, meta = load_checkpoint(policy_pt)
         row = {
             "round": rnd,
@@ -282,11 +281,14 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             "val_yaw_exact": meta.metrics.get("yaw_exact"),
             "val_pitch_exact": meta.metrics.get("pitch_exact"),
         }
-        runs, flyer.held_frames = [], 0
-        for i in tqdm(
-            range(cfg.eval_sites), desc=f"round {rnd}: evaluate", disable=not cfg.progress
-        ):
-            runs.append(flyer.fly(session, EVAL_STREAM, 0, i, record=False)[0])
+        onnx = _policy_onnx(policy_pt)
+        jobs = [(cfg, onnx, EVAL_STREAM, 0, i, False) for i in range(cfg.eval_sites)]
+        flights, failed = run_all(
+            _flight, jobs, [f"eval site {i}" for i in range(cfg.eval_sites)], ray=cfg.ray,
+            desc=f"round {rnd}: evaluate", unit="flight", progress=cfg.progress,
+        )  # fmt: skip
+        _report(failed, len(jobs), none_left=not flights)
+        runs = [f[0] for f in flights]
         row |= {
             "eval_ooi_fraction": float(np.mean([r.metrics["ooi_fraction"] for r in runs])),
             "eval_collisions": int(sum(r.metrics["collisions"] for r in runs)),
@@ -295,15 +297,25 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             "eval_endings": " ".join(
                 f"{k}:{v}" for k, v in sorted(Counter(r.termination for r in runs).items())
             ),
-            "eval_held_frames": flyer.held_frames,
+            "eval_held_frames": sum(f[-1] for f in flights),
             "frames_added": 0,
         }
         if rnd < cfg.rounds:
-            added = 0
+            added, failed = 0, []
             collect = range(cfg.sites + cfg.tanks)
-            for i in tqdm(collect, desc=f"round {rnd}: collect", disable=not cfg.progress):
-                added += append_run(root, *flyer.fly(session, COLLECT_STREAM, rnd, i, record=True),
-                                    partial(flyer.ir_of, ir_spec=session.meta.ir))  # fmt: skip
+            jobs = [(cfg, onnx, COLLECT_STREAM, rnd, i, with_ir) for i in collect]
+            for outcome in run_tasks(
+                _flight, jobs, [f"round {rnd} site {i}" for i in collect], ray=cfg.ray,
+                ordered=True, desc=f"round {rnd}: collect", unit="flight",
+                progress=cfg.progress,
+            ):  # fmt: skip
+                if not outcome.ok:
+                    failed.append(outcome)
+                    continue
+                *flown, irs, _ = outcome.value
+                seen = iter(irs)  # the IR of each frame, in the order append_run asks for it
+                added += append_run(root, *flown, lambda _frame, seen=seen: next(seen))
+            _report(failed, len(jobs), none_left=False)
             row["frames_added"] = added
             policy_pt = train(out / f"round_{rnd + 1:02d}", policy_pt, cfg.epochs)
         rows.append(row)

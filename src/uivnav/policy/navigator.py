@@ -15,25 +15,29 @@ resized first (depth by area averaging, seg by nearest neighbour).
 ``mode="argmax"`` takes the most probable class per axis; ``mode="expectation"`` rounds the
 expected class ``Σ k·p_k`` (a softer choice between neighbouring angles). ``smoothing = α``
 filters the class probabilities over time, ``p_t = α·p_{t−1} + (1 − α)·p``.
+
+A :class:`~uivnav.perception.memory.SurveyMemory` (``memory=``) makes the IR the *seen*
+variant: OOI the memory holds as imaged is drawn as background, so the policy goes to new OOI.
+The memory dead-reckons from the actions the Navigator returns and the ``attitude`` passed to
+:meth:`Navigator.act` (the autopilot's heading and pitch), never from a position.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from uivnav.actions import HOLD, N_CLASSES, Action
 from uivnav.errors import UivnavError
 from uivnav.perception.ir import segdepth
+from uivnav.perception.memory import SurveyMemory
 from uivnav.policy.onnx_policy import PolicySession
+from uivnav.policy.shield import Shield
+from uivnav.sensors import Attitude
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +59,8 @@ class Navigator:
         policy: PolicySession | str | Path,
         mode: str = "argmax",
         smoothing: float = 0.0,
+        memory: SurveyMemory | None = None,
+        shield: Shield | None = None,
     ) -> None:
         if mode not in MODES:
             raise UivnavError(f"navigator mode must be one of {MODES}, got {mode!r}")
@@ -63,6 +69,8 @@ class Navigator:
         self.perception = perception
         self.policy = policy if isinstance(policy, PolicySession) else PolicySession(policy)
         self.mode, self.smoothing = mode, float(smoothing)
+        self.memory = memory
+        self.shield = shield
         self.ir_spec = self.policy.meta.ir
         self.actions = self.policy.meta.actions
         self.bad_frames = 0
@@ -78,6 +86,8 @@ class Navigator:
         smoothing: float = 0.0,
         threads: int = 1,
         models_dir: str | Path = MODELS_DIR,
+        memory: SurveyMemory | None = None,
+        shield: Shield | None = None,
     ) -> Navigator:
         """The shipped models, listed in ``<models_dir>/manifest.json``::
 
@@ -87,31 +97,71 @@ class Navigator:
 
         Paths are relative to ``models_dir``. ``threads``: ONNX Runtime threads per model; the
         pipeline runs its three models one after another, and one thread each is as fast on 2
-        cores and leaves the other core to the camera and vehicle loop.
+        cores and leaves the other core to the camera and vehicle loop. ``memory``: the survey
+        memory (what ``uivnav deploy`` and the benchmark's ``uivnav`` fly with).
         """
         policy, perception = shipped_models(ooi, threads, models_dir)
-        return cls(perception, policy, mode, smoothing)
+        return cls(perception, policy, mode, smoothing, memory, shield)
 
     def reset(self) -> None:
-        """Forget the temporal smoothing state and the last frame (start of a run)."""
+        """Forget the temporal smoothing state, the last frame and the memory (start of a run,
+        or after a failsafe)."""
         self._state: tuple[np.ndarray, np.ndarray] | None = None
         self.last_ir: np.ndarray | None = None
         self.last_probs: tuple[np.ndarray, np.ndarray] | None = None
+        self.last_seen: np.ndarray | None = None
+        self.last_depth: np.ndarray | None = None
+        if self.memory is not None:
+            self.memory.reset()
+        if self.shield is not None:
+            self.shield.reset()
 
     # --- the pipeline ------------------------------------------------------------------------
-    def act(self, rgb: np.ndarray, truth: tuple[np.ndarray, np.ndarray] | None = None) -> Action:
+    def act(
+        self,
+        rgb: np.ndarray,
+        truth: tuple[np.ndarray, np.ndarray] | None = None,
+        *,
+        attitude: Attitude | None = None,
+        sonar_m: float | None = None,
+    ) -> Action:
         """The action for one camera frame (uint8 H×W×3 RGB); HOLD on a bad frame.
 
-        ``truth`` = the simulator's ``(depth, seg)``, used only by a ground-truth perception.
+        ``truth`` = the simulator's ``(depth, seg)``, used only by a ground-truth perception;
+        ``attitude`` = the autopilot's heading and pitch, for the memory's dead reckoning;
+        ``sonar_m`` = the forward sonar's range for the safety layer (``shield``).
         """
+        periods = self.memory.periods if self.memory is not None else 0
+        self.last_depth = None
         try:
-            return self._act_ir(self.ir_for(rgb, truth))
+            action = self._act_ir(self.ir_for(rgb, truth, attitude))
         except BadFrame as exc:
-            return self._hold(str(exc))
+            action = self._hold(str(exc))
         except Exception as exc:  # never stop a vehicle's loop
-            return self._hold(f"unexpected {type(exc).__name__}: {exc}")
+            action = self._hold(f"unexpected {type(exc).__name__}: {exc}")
+        return self._commanded(action, periods, attitude, sonar_m)
 
-    def ir_for(self, rgb: np.ndarray, truth=None) -> np.ndarray:
+    def _commanded(
+        self, action: Action, periods: int, attitude: Attitude | None, sonar_m=None
+    ) -> Action:
+        """The memory's frontier search (when nothing new is in view) and the safety layer's say
+        (:mod:`uivnav.policy.shield`) on the policy's action, then tell the memory what is flown
+        next (dead-reckoning a frame it did not see)."""
+        if self.memory is not None:
+            action = self.memory.search(action)
+        if self.shield is not None:
+            pitch = None if attitude is None else attitude.pitch
+            heading = None if attitude is None else attitude.heading
+            action = self.shield.filter(
+                action, depth=self.last_depth, sonar_m=sonar_m, pitch=pitch, heading=heading
+            )
+        if self.memory is not None:
+            if self.memory.periods == periods:
+                self.memory.advance(attitude)
+            self.memory.command(action)
+        return action
+
+    def ir_for(self, rgb: np.ndarray, truth=None, attitude: Attitude | None = None) -> np.ndarray:
         """The IR :meth:`act` feeds the policy for this frame; raises :class:`BadFrame`."""
         if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8:
             raise BadFrame(f"frame must be a uint8 array, got {_describe(rgb)}")
@@ -124,16 +174,26 @@ class Navigator:
                 depth, seg = self.perception.predict(rgb)
         except Exception as exc:
             raise BadFrame(f"perception failed: {exc}") from exc
-        return self._ir(depth, seg)
+        return self._ir(depth, seg, attitude)
 
-    def act_depth_seg(self, depth: np.ndarray, seg: np.ndarray) -> Action:
+    def act_depth_seg(
+        self,
+        depth: np.ndarray,
+        seg: np.ndarray,
+        *,
+        attitude: Attitude | None = None,
+        sonar_m: float | None = None,
+    ) -> Action:
         """The action for a depth map (m) and class ids (e.g. ground truth); HOLD if bad."""
+        periods = self.memory.periods if self.memory is not None else 0
+        self.last_depth = None
         try:
-            return self._act_ir(self._ir(depth, seg))
+            action = self._act_ir(self._ir(depth, seg, attitude))
         except BadFrame as exc:
-            return self._hold(str(exc))
+            action = self._hold(str(exc))
         except Exception as exc:
-            return self._hold(f"unexpected {type(exc).__name__}: {exc}")
+            action = self._hold(f"unexpected {type(exc).__name__}: {exc}")
+        return self._commanded(action, periods, attitude, sonar_m)
 
     def act_ir(self, ir: np.ndarray) -> Action:
         """The action for a ready IR image (uint8, the policy's input size); HOLD if bad."""
@@ -147,7 +207,7 @@ class Navigator:
         except Exception as exc:
             return self._hold(f"unexpected {type(exc).__name__}: {exc}")
 
-    def _ir(self, depth, seg) -> np.ndarray:
+    def _ir(self, depth, seg, attitude: Attitude | None = None) -> np.ndarray:
         depth, seg = np.asarray(depth), np.asarray(seg)
         if depth.ndim != 2 or depth.dtype.kind != "f":
             raise BadFrame(f"depth must be a float H×W map, got {_describe(depth)}")
@@ -165,6 +225,7 @@ class Navigator:
             raise BadFrame("depth is all zero (all black): no usable depth")
         if seg.min() < 0 or seg.max() > 2:
             raise BadFrame(f"seg has class ids outside 0..2 (max {int(seg.max())})")
+        self.last_depth = depth  # at the camera's resolution, for the shield
         h, w = self.policy.input_size
         if depth.shape != (h, w):
             if abs(depth.shape[1] / depth.shape[0] - w / h) > 0.01 * w / h:
@@ -174,7 +235,10 @@ class Navigator:
                 )
             depth = cv2.resize(depth.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
             seg = cv2.resize(seg.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
-        return segdepth(depth, seg, self.ir_spec.max_depth_m, self.ir_spec.cmap)
+        seen = None
+        if self.memory is not None:
+            seen = self.last_seen = self.memory.observe(depth, seg, attitude)
+        return segdepth(depth, seg, self.ir_spec.max_depth_m, self.ir_spec.cmap, seen)
 
     def _act_ir(self, ir: np.ndarray) -> Action:
         yaw, pitch = (p[0] for p in self.policy.probs(ir))
@@ -244,204 +308,3 @@ def _describe(x) -> str:
     if isinstance(x, np.ndarray):
         return f"{x.dtype} array of shape {x.shape}"
     return type(x).__name__
-
-
-class NavigatorController:
-    """The Navigator as a simulator :class:`~uivnav.sim.controller.Controller`.
-
-    ``uivnav``: the trained nets see ``obs.rgb``. ``uivnav-gt-ir`` (an ablation): a
-    ground-truth perception passes ``obs.depth``/``obs.seg`` through, skipping the nets.
-    """
-
-    needs_frames = True
-
-    def __init__(self, navigator: Navigator, name: str | None = None) -> None:
-        self.navigator = navigator
-        gt = getattr(navigator.perception, "needs_truth", False)
-        self.name = name or ("uivnav-gt-ir" if gt else "uivnav")
-
-    @classmethod
-    def ground_truth_ir(
-        cls, policy: PolicySession | str | Path, mode: str = "argmax", smoothing: float = 0.0
-    ) -> NavigatorController:
-        """The ``uivnav-gt-ir`` controller: ground-truth IR into the policy."""
-        from uivnav.perception.infer import Perception
-
-        session = policy if isinstance(policy, PolicySession) else PolicySession(policy)
-        ir = session.meta.ir
-        perception = Perception.ground_truth(ir.max_depth_m, ir.cmap)
-        return cls(Navigator(perception, session, mode, smoothing), "uivnav-gt-ir")
-
-    def reset(self, prior, start, vehicle, rng) -> None:
-        if vehicle.actions != self.navigator.actions:
-            log.warning(
-                "the vehicle's action table %s differs from the policy's %s",
-                vehicle.actions.to_dict(),
-                self.navigator.actions.to_dict(),
-            )
-        self.navigator.reset()
-
-    def act(self, obs) -> Action:
-        return self.navigator.act(obs.rgb, (obs.depth, obs.seg))
-
-    def done(self) -> bool:
-        return False
-
-
-# --- benchmark methods (uivnav.evaluate.benchmark registers these by name) ----------------------
-
-
-def check_shipped_models(models_dir: str | None = None) -> str | None:
-    """None when the shipped policy can be flown, else why not."""
-    try:
-        root, manifest = read_manifest(models_dir or MODELS_DIR)
-    except UivnavError as exc:
-        return str(exc)
-    policy = root / manifest["policy"]
-    return None if policy.is_file() else f"policy model {str(policy)!r} is missing"
-
-
-def uivnav_controller(ctx) -> NavigatorController:
-    """``uivnav``: the shipped nets and policy for the site's OOI, on rendered RGB."""
-    nav = Navigator.default(ctx.site.ooi, models_dir=ctx.models_dir or MODELS_DIR)
-    return NavigatorController(nav, "uivnav")
-
-
-def gt_ir_controller(ctx) -> NavigatorController:
-    """``uivnav-gt-ir``: the shipped policy on ground-truth IR (an ablation)."""
-    root, manifest = read_manifest(ctx.models_dir or MODELS_DIR)
-    return NavigatorController.ground_truth_ir(root / manifest["policy"])
-
-
-# --- speed benchmark ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class PipelineBench:
-    """``uivnav bench pipeline``: time RGB → depth + seg → IR → policy → action per frame.
-
-    ``backbones``: ``"default"`` means the shipped policy when ``models/manifest.json`` exists,
-    else a random-init :data:`~uivnav.policy.model.DEFAULT_BACKBONE` (speed does not depend
-    on the weights); other names are random-init policies of that backbone. Perception is the
-    shipped nets, else random-init ``perception_preset`` nets. Each stage reports the median
-    and p90 wall-clock latency, the rate, and ``*_cpu_ms``, the median CPU time of this process
-    per frame (all its threads), which other processes on a shared machine do not inflate.
-    """
-
-    backbones: tuple[str, ...] = ("default", "resnet50")
-    frames: int = 200
-    warmup: int = 20
-    threads: int = 1
-    width: int = 160
-    height: int = 120
-    perception_preset: str = "quick"
-    seed: int = 0
-    models_dir: str = str(MODELS_DIR)
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        from uivnav.policy.meta import BACKBONES
-
-        bad = [b for b in self.backbones if b not in ("default", *BACKBONES)]
-        if bad or not self.backbones:
-            raise UivnavError(f"unknown backbone(s) {bad}; choose from {('default', *BACKBONES)}")
-        if not 1 <= self.frames <= 100000 or not 0 <= self.warmup <= 10000:
-            raise UivnavError(
-                f"frames must be ≥ 1 and warmup ≥ 0, got {self.frames}, {self.warmup}"
-            )
-        if not 1 <= self.threads <= 256:
-            raise UivnavError(f"threads must be in 1..256, got {self.threads}")
-
-
-def _timings(fn, frames: list[np.ndarray], n: int, warmup: int, desc: str, progress: bool):
-    """Wall-clock and process-CPU milliseconds per call (CPU time ignores other processes)."""
-    for i in range(warmup):
-        fn(frames[i % len(frames)])
-    wall, cpu = np.empty(n), np.empty(n)
-    for i in tqdm(range(n), desc=desc, unit="frame", disable=not progress, leave=False):
-        t, c = time.perf_counter(), time.process_time()
-        fn(frames[i % len(frames)])
-        wall[i], cpu[i] = (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
-    return wall, cpu
-
-
-def _stats(timed: tuple[np.ndarray, np.ndarray], prefix: str) -> dict:
-    wall, cpu = timed
-    med = float(np.median(wall))
-    return {
-        f"{prefix}_ms": round(med, 3),
-        f"{prefix}_p90_ms": round(float(np.percentile(wall, 90)), 3),
-        f"{prefix}_hz": round(1000.0 / med, 1),
-        f"{prefix}_cpu_ms": round(float(np.median(cpu)), 3),
-    }
-
-
-def bench_pipeline(cfg: PipelineBench, json_path: Path | None = None) -> dict:
-    """Median / p90 latency and rate of the whole pipeline for each backbone (see the class);
-    also written to ``json_path`` (atomically) when given."""
-    import platform
-    import tempfile
-
-    import torch
-
-    from uivnav.perception.infer import Perception
-    from uivnav.policy.model import DEFAULT_BACKBONE, PolicyConfig, PolicyMeta, PolicyNet
-    from uivnav.policy.onnx_policy import export_onnx
-
-    shipped = (Path(cfg.models_dir) / MANIFEST).is_file()
-    rng = np.random.default_rng(cfg.seed)
-    frames = [rng.integers(0, 256, (cfg.height, cfg.width, 3), np.uint8) for _ in range(8)]
-    if shipped:
-        default_nav = Navigator.default(threads=cfg.threads, models_dir=cfg.models_dir)
-        perception = default_nav.perception
-    else:
-        size = (cfg.height, cfg.width)
-        perception = Perception.random_init(cfg.perception_preset, size, cfg.seed, cfg.threads)
-    result: dict = {
-        "frame": f"{cfg.width}x{cfg.height} RGB uint8 (random pixels)",
-        "threads": cfg.threads,
-        "cpu_count": os.cpu_count(),
-        "machine": platform.machine(),
-        "onnxruntime_threads": cfg.threads,
-        "frames": cfg.frames,
-        "load_average_1m": round(os.getloadavg()[0], 2),
-        "perception": perception.describe(),
-        "weights": "shipped models" if shipped else "random-init (no shipped models)",
-        "target": {"hz": 30.0, "p90_ms": 33.0},
-        "by_backbone": {},
-    }
-    per = _timings(perception.predict, frames, cfg.frames, cfg.warmup, "perception", cfg.progress)
-    result |= _stats(per, "perception")
-    torch.manual_seed(cfg.seed)
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in dict.fromkeys(cfg.backbones):
-            if name == "default" and shipped:
-                nav, backbone = default_nav, default_nav.policy.meta.config.backbone
-            else:
-                backbone = DEFAULT_BACKBONE if name == "default" else name
-                model = PolicyNet(PolicyConfig(backbone, cfg.height, cfg.width)).eval()
-                path = export_onnx(model, PolicyMeta(model.config), Path(tmp) / f"{backbone}.onnx")
-                nav = Navigator(perception, PolicySession(path, threads=cfg.threads))
-            irs = [nav._ir(*perception.predict(f)) for f in frames]
-            pol = _timings(nav.policy.probs, irs, cfg.frames, cfg.warmup, backbone, cfg.progress)
-            whole = _timings(nav.act, frames, cfg.frames, cfg.warmup, "pipeline", cfg.progress)
-            if nav.bad_frames:
-                raise UivnavError(f"benchmark frames were rejected: {nav.last_warning}")
-            entry = {"backbone": backbone, **_stats(whole, "pipeline"), **_stats(pol, "policy")}
-            entry["meets_target"] = bool(
-                entry["pipeline_hz"] >= 30.0 and entry["pipeline_p90_ms"] <= 33.0
-            )
-            result["by_backbone"][backbone] = entry
-            if name == "default":
-                result |= {"default_backbone": backbone} | {
-                    k: v
-                    for k, v in entry.items()
-                    if k.startswith("pipeline") or k == "meets_target"
-                }
-    if json_path is not None:
-        json_path = Path(json_path)
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = json_path.with_name(json_path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, json_path)
-    return result

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from uivnav.actions import N_CLASSES, ActionTable
 from uivnav.errors import UivnavError
+from uivnav.parallel.ddp import setup
 from uivnav.policy.data import PolicyData, flip_batch, load_dataset, split
 from uivnav.policy.loss import LossConfig, policy_loss
 from uivnav.policy.model import (
@@ -165,6 +166,17 @@ def save_confusion_png(path: Path, matrix: np.ndarray, labels: list[str], title:
     os.replace(tmp, path)
 
 
+def _load_init(path: Path):
+    """The policy to fine-tune from; a file that is no policy checkpoint is a one-line error."""
+    try:
+        return load_checkpoint(path)
+    except UivnavError as exc:
+        reason = str(exc)
+        if "\n" in reason:  # torch's multi-line advice on a file weights_only loading refuses
+            reason = f"{str(path)!r} is not a policy checkpoint (torch cannot load it safely)"
+        raise UivnavError(f"cannot fine-tune (init): {reason}") from None
+
+
 def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
@@ -180,6 +192,8 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
     """Run behaviour cloning; returns the best checkpoint, its ONNX export and metrics."""
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
+    ctx = setup(cfg.device)  # under torchrun: one share of every batch (docs/scale-out.md)
+    progress = cfg.progress and ctx.main
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     start_epoch, history, best, payload, source = 0, [], None, None, None
@@ -199,7 +213,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
     if cfg.init:
         source = Path(cfg.init)
     if source is not None:
-        model, src_meta = load_checkpoint(source)
+        model, src_meta = load_checkpoint(source) if cfg.resume else _load_init(source)
         ir_spec, actions = src_meta.ir, src_meta.actions
         if cfg.resume and src_meta.config.backbone != cfg.backbone:
             raise UivnavError(
@@ -208,7 +222,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             )
     else:
         ir_spec, actions = cfg.ir, cfg.actions
-    data = load_dataset(cfg.dataset, ir_spec, cfg.annotator, progress=cfg.progress)
+    data = load_dataset(cfg.dataset, ir_spec, cfg.annotator, progress=progress)
     train, val = (
         data.subset(i) for i in split(data, cfg.val_fraction, np.random.default_rng(cfg.seed))
     )
@@ -221,8 +235,9 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             f"{str(source)!r} takes {model.config.width}×{model.config.height} IR, the dataset "
             f"has {w}×{h}"
         )
-    device = cfg.device
+    device = ctx.device
     model.to(device)
+    net_ddp = ctx.wrap(model)  # model itself for one process
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     if payload is not None:
         opt.load_state_dict(payload["optimizer"])
@@ -260,14 +275,15 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         model.train()
         running, seen = 0.0, 0
         bar = tqdm(
-            range(0, n, cfg.batch_size),
+            ctx.batches(n, cfg.batch_size),
             desc=f"epoch {epoch + 1}/{cfg.epochs}",
             unit="batch",
-            disable=not cfg.progress,
+            disable=not progress,
             leave=False,
         )
         for i in bar:
-            idx = order[i : i + cfg.batch_size]
+            batch = order[i : i + cfg.batch_size]
+            idx = ctx.rows(batch)
             x = torch.from_numpy(train.ir[idx.numpy()])
             yaw = torch.from_numpy(train.yaw[idx.numpy()])
             pitch = torch.from_numpy(train.pitch[idx.numpy()])
@@ -275,14 +291,17 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
                 x, yaw = flip_batch(x, yaw, flips[idx])
             x, yaw, pitch = x.to(device), yaw.to(device), pitch.to(device)
             with _autocast(cfg):
-                yl, pl = model(x)
-            loss = policy_loss(yl, pl, yaw, pitch, cfg.loss)
+                yl, pl = net_ddp(x)
+            loss = policy_loss(yl, pl, yaw, pitch, cfg.loss) * ctx.share(len(idx))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            running += loss.item() * len(idx)
-            seen += len(idx)
+            running += ctx.mean_value(loss) * len(batch)
+            seen += len(batch)
             bar.set_postfix(loss=f"{running / seen:.3f}")
+        if not ctx.main:  # rank 0 alone evaluates and writes; the others wait for its files
+            ctx.barrier()
+            continue
         ev = evaluate(model, val, cfg.loss, device)
         row = {"epoch": epoch + 1, "train_loss": running / seen}
         row |= {k: v for k, v in ev.items() if not k.startswith("_")}
@@ -302,12 +321,15 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             history=history,
             best=best,
         )
-        if cfg.progress:
+        if progress:
             tqdm.write(
                 f"epoch {epoch + 1}: train loss {row['train_loss']:.3f}, val loss "
                 f"{row['val_loss']:.3f}, yaw {row['yaw_exact']:.2f}/{row['yaw_within1']:.2f}, "
                 f"pitch {row['pitch_exact']:.2f}/{row['pitch_within1']:.2f} (exact/±1)"
             )
+        ctx.barrier()
+    if not ctx.main:  # under torchrun: rank 0 exports and reports
+        return TrainResult(out / "policy.pt", out / "policy.onnx", {}, history)
 
     from uivnav.policy.onnx_policy import export_onnx
 

@@ -13,6 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from uivnav.actions import Action
+from uivnav.sensors import Attitude
 from uivnav.sim.vehicle import Pose, VehicleConfig
 from uivnav.sim.world import SiteMap
 
@@ -23,6 +24,9 @@ class Observation:
 
     ``pose`` is ground truth: only localization-based baselines (BCD, random walk) may use it.
     ``rgb``/``depth``/``seg`` are the camera frame (None when the controller needs no frames).
+    ``attitude`` is what the autopilot reports (heading and pitch): all a method without
+    localization may know of its pose. ``sonar_m`` is the forward sonar's reading
+    (:mod:`uivnav.sim.sonar`: metres, ``inf`` no target, None no sonar or no valid reading).
     """
 
     pose: Pose
@@ -31,6 +35,8 @@ class Observation:
     rgb: np.ndarray | None = None
     depth: np.ndarray | None = None
     seg: np.ndarray | None = None
+    attitude: Attitude | None = None
+    sonar_m: float | None = None
 
 
 @runtime_checkable

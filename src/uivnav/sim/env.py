@@ -6,10 +6,12 @@
 - Action: ``MultiDiscrete([7, 7])`` = (yaw class, pitch class), decoded by
   :meth:`uivnav.actions.Action.from_array` and applied by :func:`uivnav.sim.vehicle.step`.
 - Reward: metres of ground track over OOI in the step, minus ``crash_penalty`` when the step
-  ends in a collision or leaves the site (imitation learning ignores it; it is for RL users).
-- ``terminated``: collision or out of site. ``truncated``: the distance budget is used up.
-- ``info``: ``pose`` (x, y, z, heading, pitch), ``collided``, ``out_of_site``, ``distance_m``
-  and ``metrics`` (the :class:`~uivnav.sim.metrics.MetricsAccumulator` summary so far).
+  ends in a collision or the vehicle is lost (imitation learning ignores it; it is for RL users).
+- ``terminated``: collision, or lost (more than ``LOST_OUTSIDE_M`` beyond the site map: the world
+  goes on as sand there, docs/design.md). ``truncated``: the distance budget is used up.
+- ``info``: ``pose`` (x, y, z, heading, pitch), ``collided``, ``lost``, ``out_of_site`` (the step
+  swept beyond the map), ``distance_m`` and ``metrics`` (the
+  :class:`~uivnav.sim.metrics.MetricsAccumulator` summary so far).
 
 All randomness (random start, random water, sensor noise) comes from ``self.np_random``, so
 the same seed gives the same frames and trajectory.
@@ -30,6 +32,7 @@ from uivnav.sim.camera import CameraConfig
 from uivnav.sim.metrics import MetricsAccumulator
 from uivnav.sim.optics import WaterType, random_water, water_type
 from uivnav.sim.render import Renderer
+from uivnav.sim.rollout import LOST_OUTSIDE_M
 from uivnav.sim.vehicle import Pose, VehicleConfig, altitude, start_pose
 from uivnav.sim.vehicle import step as vehicle_step
 from uivnav.sim.world import OBSTACLE, SiteMap
@@ -66,8 +69,8 @@ class SurveyEnv(gym.Env):
             from uivnav.sim.scenarios import scenario as load_scenario
 
             site = load_scenario(scenario or "grid_world")
-        if not (isinstance(budget_m, (int, float)) and budget_m > 0):
-            raise UivnavError(f"budget_m must be positive, got {budget_m!r}")
+        if not (isinstance(budget_m, (int, float)) and budget_m > 0 and math.isfinite(budget_m)):
+            raise UivnavError(f"budget_m must be a positive number of metres, got {budget_m!r}")
         if render_mode not in (None, "rgb_array"):
             raise UivnavError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.site = site
@@ -142,10 +145,11 @@ class SurveyEnv(gym.Env):
             "attitude": np.array([self.pose.pitch, alt], np.float32),
         }
 
-    def _info(self, collided: bool = False, out_of_site: bool = False) -> dict:
+    def _info(self, collided: bool = False, out_of_site: bool = False, lost: bool = False) -> dict:
         return {
             "pose": self.pose.as_array(),
             "collided": bool(collided),
+            "lost": bool(lost),
             "out_of_site": bool(out_of_site),
             "distance_m": float(self._distance),
             "metrics": self._metrics.summary(),
@@ -158,7 +162,9 @@ class SurveyEnv(gym.Env):
             self.renderer.water = random_water(self.np_random)
         self.pose = self._draw_start() if self.random_start else start_pose(self.site)
         self._distance = 0.0
-        self._metrics = MetricsAccumulator(self.site, self.camera, self.usable_range_m)
+        self._metrics = MetricsAccumulator(
+            self.site, self.camera, self.usable_range_m, self.budget_m
+        )
         self._metrics.look(self.pose)
         return self._observe(), self._info()
 
@@ -171,13 +177,14 @@ class SurveyEnv(gym.Env):
         self._metrics.add(result)
         self.pose = result.pose
         self._distance += result.distance_m
-        terminated = result.collided or result.out_of_site
+        lost = bool(self.site.distance_outside(self.pose.x, self.pose.y) > LOST_OUTSIDE_M)
+        terminated = result.collided or lost
         truncated = not terminated and self._distance >= self.budget_m - 1e-9
         reward = self._metrics.ooi_distance_m - before
         if terminated:
             reward -= self.crash_penalty
         obs = self._observe()
-        info = self._info(result.collided, result.out_of_site)
+        info = self._info(result.collided, result.out_of_site, lost)
         return obs, float(reward), terminated, truncated, info
 
     def render(self):

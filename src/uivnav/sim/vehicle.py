@@ -1,9 +1,19 @@
 """BlueROV2 kinematics: constant surge speed, yaw and pitch changes from the action classes.
 
 Each control period the vehicle applies the commanded heading and pitch change (pitch clamped to
-``±max_pitch_deg``), then surges at ``speed_mps`` for ``period_s`` seconds. The motion is swept in
-short sub-steps so that a collision with the seabed or an obstacle, or leaving the site, is found
-where it happens; the vehicle stops there and the event is reported.
+``±max_pitch_deg``, the turn to ``max_yaw_rate_dps`` × the period), then surges for ``period_s``
+seconds towards the commanded fraction of ``speed_mps`` (``Action.surge``: 1 cruise, 0 stop),
+its speed changing at most ``surge_accel_mps2``: the vehicle cannot stop at once, and at zero
+speed a yaw class turns it in place. The defaults are a BlueROV2's (docs/safety.md): 30°/s of
+yaw rate, a conservative 0.25 m/s² of surge acceleration, so braking from 0.5 m/s takes 2 s
+(one period) and 0.5 m. The motion is swept in
+short sub-steps so that a collision with the seabed or an obstacle is found where it happens; the
+vehicle stops there and the event is reported. Beyond the site map the world goes on as plain sand
+(docs/design.md, survey protocol): leaving the map is reported, never a stop.
+
+Drift (:class:`DriftConfig`, off by default): a water current carries the vehicle, its true speed
+is off the nominal one by a factor drawn per run, and each period's heading lands off the
+commanded one by a random error — what dead reckoning from commands cannot see.
 """
 
 from __future__ import annotations
@@ -29,9 +39,51 @@ class Pose:
     z: float
     heading: float = 0.0
     pitch: float = 0.0
+    surge_mps: float | None = None  # forward speed now (m/s); None: the config's cruise speed
 
     def as_array(self) -> np.ndarray:
         return np.array([self.x, self.y, self.z, self.heading, self.pitch], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class DriftConfig:
+    """What carries the vehicle off its commanded track: a current of ``current_mps`` in a
+    direction drawn per run, a speed factor drawn uniformly in ``1 ± speed_error`` per run, and
+    a heading error drawn each period, normal with ``heading_noise_deg`` standard deviation."""
+
+    current_mps: float = 0.0
+    speed_error: float = 0.0
+    heading_noise_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, top in (("current_mps", 2.0), ("speed_error", 0.5), ("heading_noise_deg", 45.0)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= top):
+                raise UivnavError(f"{name} must be a number in [0, {top:g}], got {value!r}")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.current_mps or self.speed_error or self.heading_noise_deg)
+
+    def draw(self, rng: np.random.Generator) -> Drift:
+        """One run's realisation (the current's direction and the speed factor)."""
+        angle = rng.uniform(0.0, 2 * math.pi)
+        factor = 1.0 + rng.uniform(-self.speed_error, self.speed_error)
+        current = (self.current_mps * math.cos(angle), self.current_mps * math.sin(angle))
+        return Drift(current, factor, math.radians(self.heading_noise_deg), rng)
+
+
+@dataclass
+class Drift:
+    """One run's drift: current (m/s, east and north), speed factor, heading error std (rad)."""
+
+    current: tuple[float, float]
+    speed_factor: float
+    heading_sigma: float
+    rng: np.random.Generator
+
+    def heading_error(self) -> float:
+        return float(self.rng.normal(0.0, self.heading_sigma)) if self.heading_sigma else 0.0
 
 
 @dataclass(frozen=True)
@@ -45,8 +97,15 @@ class VehicleConfig:
     surface_margin_m: float = 0.3
     substep_m: float = 0.05
     actions: ActionTable = field(default_factory=ActionTable)
+    drift: DriftConfig = field(default_factory=DriftConfig)
+    max_yaw_rate_dps: float = 30.0
+    surge_accel_mps2: float = 0.25
 
     def __post_init__(self) -> None:
+        for name, top in (("max_yaw_rate_dps", 180.0), ("surge_accel_mps2", 10.0)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 < value <= top):
+                raise UivnavError(f"{name} must be a number in (0, {top:g}], got {value!r}")
         if not 0 < self.speed_mps <= 5:
             raise UivnavError(f"speed_mps must be in (0, 5], got {self.speed_mps}")
         if not 0 < self.period_s <= 60:
@@ -62,10 +121,24 @@ class VehicleConfig:
     def step_length_m(self) -> float:
         return self.speed_mps * self.period_s
 
+    @property
+    def stopping_distance_m(self) -> float:
+        """Distance to brake from cruise to a stop at ``surge_accel_mps2``: v² / 2a."""
+        return self.speed_mps**2 / (2.0 * self.surge_accel_mps2)
+
+
+def surge_profile(u0: float, u1: float, period_s: float, accel: float) -> tuple[float, float]:
+    """(distance, end speed) of one period that ramps the speed from ``u0`` towards ``u1`` at
+    ``accel`` m/s² and holds it once reached (the surge limit of :func:`step`)."""
+    t_ramp = min(period_s, abs(u1 - u0) / accel)
+    u_end = u0 + math.copysign(accel * t_ramp, u1 - u0)
+    return 0.5 * (u0 + u_end) * t_ramp + u_end * (period_s - t_ramp), u_end
+
 
 @dataclass(frozen=True)
 class StepResult:
-    """One control period: the new pose, the swept path (N×3, first row the old position)."""
+    """One control period: the new pose, the swept path (N×3, first row the old position);
+    ``out_of_site``: some of the swept path lies beyond the site map (the run goes on)."""
 
     pose: Pose
     path: np.ndarray
@@ -89,33 +162,54 @@ def altitude(site: SiteMap, pose: Pose) -> float:
     return float(pose.z - site.surface_height(pose.x, pose.y))
 
 
-def step(site: SiteMap, pose: Pose, action: Action, config: VehicleConfig) -> StepResult:
-    """Apply ``action`` for one control period and sweep the motion for events."""
+def step(
+    site: SiteMap, pose: Pose, action: Action, config: VehicleConfig, drift: Drift | None = None
+) -> StepResult:
+    """Apply ``action`` for one control period and sweep the motion for events (``drift``: the
+    run's current, speed factor and heading errors; None: none)."""
     table = config.actions
-    heading = (pose.heading + table.yaw_change_rad(action.yaw_class)) % (2 * math.pi)
+    max_turn = math.radians(config.max_yaw_rate_dps) * config.period_s
+    heading = pose.heading + float(
+        np.clip(table.yaw_change_rad(action.yaw_class), -max_turn, max_turn)
+    )
+    if drift is not None:
+        heading += drift.heading_error()
+    heading %= 2 * math.pi
     max_pitch = math.radians(config.max_pitch_deg)
     pitch = float(
         np.clip(pose.pitch + table.pitch_change_rad(action.pitch_class), -max_pitch, max_pitch)
     )
-    n = max(1, int(math.ceil(config.step_length_m / config.substep_m)))
-    ds = config.step_length_m / n
+    u0 = config.speed_mps if pose.surge_mps is None else pose.surge_mps
+    length, u_end = surge_profile(
+        u0, action.surge * config.speed_mps, config.period_s, config.surge_accel_mps2
+    )
+    n = max(1, int(math.ceil(length / config.substep_m)))
+    ds = length / n
     direction = np.array(
         [math.cos(pitch) * math.cos(heading), math.cos(pitch) * math.sin(heading), math.sin(pitch)]
     )
+    if drift is not None:  # per sub-step: the vehicle's own run plus what the current adds
+        dt = config.period_s / n
+        direction = direction * drift.speed_factor
+    move = ds * direction  # one sub-step's run (the current's share added below)
+    if drift is not None:
+        move[:2] += np.array(drift.current) * dt
     z_top = site.water_depth_m - config.surface_margin_m
     pts = [np.array([pose.x, pose.y, pose.z])]
     collided = out = False
     for _ in range(n):
-        p = pts[-1] + ds * direction
+        if not move.any():
+            break  # stopped in place: nothing to sweep
+        p = pts[-1] + move
         ground = float(site.surface_height(p[0], p[1]))
         p[2] = min(p[2], z_top, ground + config.max_altitude_m)  # the autopilot's depth limits
-        if not site.inside(p[0], p[1]):
-            out = True
-            break
+        out = out or not site.inside(p[0], p[1])
         if p[2] - ground < BODY_CLEARANCE_M:
             collided = True
             break
         pts.append(p)
     last = pts[-1]
-    new_pose = Pose(float(last[0]), float(last[1]), float(last[2]), heading, pitch)
+    new_pose = Pose(
+        float(last[0]), float(last[1]), float(last[2]), heading, pitch, 0.0 if collided else u_end
+    )
     return StepResult(new_pose, np.array(pts), collided, out)

@@ -1,0 +1,319 @@
+"""A survey memory without localization: what has been imaged, in a dead-reckoned frame.
+
+The paper's policy has no memory, so it flies the same reef again and never covers the rest.
+This memory gives it one from what the vehicle already has — never a DVL, USBL, GPS or the
+simulator's true pose:
+
+* **Dead reckoning.** The vehicle's own commands and the attitude the autopilot reports
+  (ArduSub's ATTITUDE: compass heading, pitch). Each control period the position moves
+  ``step_m × surge × cos(pitch)`` along the heading (the nominal cruise distance of a period).
+  Without ATTITUDE the heading and pitch are the commanded ones, integrated from the action
+  classes. Currents, speed errors and heading errors are not seen, so the frame drifts; the
+  memory degrades with the drift rather than breaking.
+* **Seabed points.** Every IR pixel with a return becomes a point (ray × predicted z-depth),
+  rotated by the heading, the pitch and the camera's tilt; its horizontal position in the
+  dead-reckoned frame falls in a cell of a fixed grid (``cell_m``) around the start.
+* **Seen = imaged earlier, not just now.** Each cell keeps the period it was first imaged (a
+  point within the usable range fell in it). A forward camera sees the same patch for several
+  periods as it approaches (a point enters the view at the range limit and leaves it at the
+  footprint's near edge, 6–8 m later at the default camera 3–5 m up), so a cell counts
+  as *seen* only once it was first imaged at least ``recent_periods`` periods ago: a first pass
+  never greys out what lies ahead, a return to an imaged patch does.
+
+* **Search by frontier.** When a frame shows no new OOI (fewer than ``min_new_ooi_px`` pixels),
+  the policy alone would search on the spot (its expert sweeps in a circle), flying over what it
+  has imaged already. :meth:`SurveyMemory.search` then steers instead toward the nearest
+  *frontier* — a cell where OOI was imaged next to seabed never imaged, where the reef may go
+  on; with none, the nearest edge of the imaged area — weighing distance, the turn and
+  (``home_weight``) the distance from the start, so the imaged area grows outward from where the
+  survey began instead of running off in one direction. With no frontier within
+  ``search_radius_m``, or with an obstacle closer than ``clear_m`` in view (avoiding it is the
+  policy's and the safety layer's job), the policy's action stands. The turn it takes is the one
+  nearest the frontier's bearing whose next ``clear_m`` keep ``OBSTACLE_MARGIN_M`` from every
+  cell where an obstacle was imaged; with none, the policy's. Pitch stays the policy's.
+
+:meth:`SurveyMemory.observe` returns, for one frame, the OOI pixels whose seabed point is seen.
+The Navigator draws those as background in the IR (see :func:`uivnav.perception.ir.segdepth`
+``seen``), so the policy is drawn to new OOI only. docs/design.md states the contract.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from uivnav.actions import Action, ActionTable
+from uivnav.errors import UivnavError
+from uivnav.sensors import Attitude
+from uivnav.sim.camera import CameraConfig, camera_to_world
+
+log = logging.getLogger(__name__)
+
+OOI_ID, OBSTACLE_ID = 1, 2
+OBSTACLE_MARGIN_M = 2.0  # the search never heads within this of a remembered obstacle
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """The memory's geometry. ``step_m``: ground distance of one control period at cruise
+    (speed × period); ``extent_m``: side of the square grid around the start (points beyond it
+    are never remembered)."""
+
+    cell_m: float = 0.5
+    recent_periods: int = 10
+    usable_range_m: float = 10.0
+    step_m: float = 1.0
+    max_pitch_deg: float = 30.0
+    extent_m: float = 400.0
+    min_new_ooi_px: int = 20
+    search_radius_m: float = 40.0
+    turn_cost_m_per_rad: float = 4.0
+    home_weight: float = 0.5
+    clear_m: float = 8.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.recent_periods, int) and 1 <= self.recent_periods <= 1000):
+            raise UivnavError(
+                f"memory recent_periods must be an integer in 1..1000, got {self.recent_periods!r}"
+            )
+        if not (isinstance(self.min_new_ooi_px, int) and self.min_new_ooi_px >= 0):
+            raise UivnavError(f"memory min_new_ooi_px must be ≥ 0, got {self.min_new_ooi_px!r}")
+        for name in (
+            "cell_m",
+            "usable_range_m",
+            "step_m",
+            "extent_m",
+            "search_radius_m",
+            "clear_m",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise UivnavError(f"memory {name} must be a positive number, got {value!r}")
+        if not 0 <= self.max_pitch_deg <= 80:
+            raise UivnavError(f"memory max_pitch_deg must be in [0, 80], got {self.max_pitch_deg}")
+        if self.extent_m / self.cell_m > 8192:
+            raise UivnavError(
+                f"memory grid of {self.extent_m:g} m at {self.cell_m:g} m cells is too large"
+            )
+
+
+class DeadReckoning:
+    """Position (m) in the frame of the run's start, from commands and attitude alone."""
+
+    def __init__(self, step_m: float, actions: ActionTable, max_pitch_deg: float) -> None:
+        self.step_m, self.actions = float(step_m), actions
+        self.max_pitch = math.radians(max_pitch_deg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = self.y = 0.0
+        self.heading = self.pitch = 0.0
+        self._commanded: Action | None = None
+        self._started = False
+
+    def command(self, action: Action) -> None:
+        """The action sent for the coming period."""
+        self._commanded = action
+
+    def update(self, attitude: Attitude | None) -> None:
+        """Advance over the period just flown (at the frame that starts the next one)."""
+        action = self._commanded
+        if action is not None:
+            heading = self.heading + self.actions.yaw_change_rad(action.yaw_class)
+            pitch = self.pitch + self.actions.pitch_change_rad(action.pitch_class)
+            pitch = min(max(pitch, -self.max_pitch), self.max_pitch)
+        else:
+            heading, pitch = self.heading, self.pitch
+        if attitude is not None:
+            heading, pitch = float(attitude.heading), float(attitude.pitch)
+        if action is not None and self._started:
+            run = self.step_m * float(getattr(action, "surge", 1.0)) * math.cos(pitch)
+            self.x += run * math.cos(heading)
+            self.y += run * math.sin(heading)
+        self.heading, self.pitch = heading % (2 * math.pi), pitch
+        self._started = True
+
+
+class SurveyMemory:
+    """The seabed imaged so far, in the dead-reckoned frame (see the module docstring)."""
+
+    def __init__(
+        self,
+        config: MemoryConfig | None = None,
+        camera: CameraConfig | None = None,
+        actions: ActionTable | None = None,
+    ) -> None:
+        self.config = config or MemoryConfig()
+        self.camera = camera or CameraConfig()
+        self.dr = DeadReckoning(
+            self.config.step_m, actions or ActionTable(), self.config.max_pitch_deg
+        )
+        n = int(math.ceil(self.config.extent_m / self.config.cell_m))
+        self._first = np.full((n, n), -1, np.int32)  # period first imaged; -1 never
+        self._ooi = np.zeros((n, n), bool)  # OOI imaged in the cell
+        self._obst = np.zeros((n, n), bool)  # an obstacle imaged in the cell
+        self._rays: dict[tuple[int, int], np.ndarray] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (the start of a run, or after a failsafe: the frame is lost)."""
+        self._first[:] = -1
+        self._ooi[:] = False
+        self._obst[:] = False
+        self.new_ooi_px: int | None = None  # new OOI pixels of the frame just observed
+        self.obstacle_near = False  # an obstacle within clear_m in the frame just observed
+        self.searching = 0  # periods steered by the frontier search
+        self.dr.reset()
+        self.frames = 0  # frames observed
+        self.periods = 0  # control periods dead-reckoned (frames and unusable frames)
+        self.attitude_missing = 0
+        self._warned = False
+
+    @property
+    def imaged_cells(self) -> int:
+        return int((self._first >= 0).sum())
+
+    def grid(self) -> np.ndarray:
+        """The imaged cells, bool (row 0 at the grid's south edge, the start at the centre)."""
+        return self._first >= 0
+
+    def command(self, action: Action) -> None:
+        """Tell the memory the action sent for the coming period (its dead reckoning needs it)."""
+        self.dr.command(action)
+        self.new_ooi_px = None
+
+    def search(self, action: Action) -> Action:
+        """The policy's ``action``, or a turn toward the nearest frontier when the frame just
+        observed shows no new OOI (see the module docstring)."""
+        if self.new_ooi_px is None or self.new_ooi_px >= self.config.min_new_ooi_px:
+            return action
+        if self.obstacle_near:  # the policy was taught to avoid obstacles: leave it the helm
+            return action
+        bearing = self._frontier_bearing()
+        if bearing is None:
+            return action
+        step = math.radians(self.dr.actions.yaw_delta_deg)
+        want = max(-3, min(3, round(bearing / step)))
+        for turn in sorted(range(-3, 4), key=lambda t: (abs(t - want), -t * want)):
+            if self._clear(self.dr.heading + turn * step):
+                self.searching += 1
+                return replace(action, yaw_class=3 + turn)
+        return action
+
+    def _clear(self, heading: float) -> bool:
+        """Whether the next ``clear_m`` along ``heading`` keep ``OBSTACLE_MARGIN_M`` from every
+        cell where an obstacle was imaged."""
+        cell = self.config.cell_m
+        n = self._obst.shape[0]
+        half = 0.5 * n * cell
+        margin = int(math.ceil(OBSTACLE_MARGIN_M / cell))
+        for d in np.arange(cell, self.config.clear_m + 1e-9, cell):
+            c = int((self.dr.x + d * math.cos(heading) + half) / cell)
+            r = int((self.dr.y + d * math.sin(heading) + half) / cell)
+            r0, r1 = max(r - margin, 0), min(r + margin + 1, n)
+            c0, c1 = max(c - margin, 0), min(c + margin + 1, n)
+            if r0 < r1 and c0 < c1 and self._obst[r0:r1, c0:c1].any():
+                return False
+        return True
+
+    def _frontier_bearing(self) -> float | None:
+        """Heading change (rad, CCW) toward the cheapest frontier cell, or None."""
+        cfg = self.config
+        n, cell = self._first.shape[0], cfg.cell_m
+        half = 0.5 * n * cell
+        cx, cy = (self.dr.x + half) / cell, (self.dr.y + half) / cell
+        r = int(cfg.search_radius_m / cell)
+        c0, c1 = max(1, int(cx) - r), min(n - 1, int(cx) + r + 1)
+        r0, r1 = max(1, int(cy) - r), min(n - 1, int(cy) + r + 1)
+        if c0 >= c1 or r0 >= r1:
+            return None
+        never = self._first[r0 - 1 : r1 + 1, c0 - 1 : c1 + 1] < 0
+        open_side = never[:-2, 1:-1] | never[2:, 1:-1] | never[1:-1, :-2] | never[1:-1, 2:]
+        frontier = open_side & ~never[1:-1, 1:-1]
+        for cells in (self._ooi[r0:r1, c0:c1] & open_side, frontier):
+            rows, cols = np.nonzero(cells)
+            if not rows.size:
+                continue
+            x = (cols + c0 + 0.5) * cell - half
+            y = (rows + r0 + 0.5) * cell - half
+            dx, dy = x - self.dr.x, y - self.dr.y
+            dist = np.hypot(dx, dy)
+            turn = (np.arctan2(dy, dx) - self.dr.heading + math.pi) % (2 * math.pi) - math.pi
+            ok = (dist >= 3.0) & (dist <= cfg.search_radius_m)
+            if not ok.any():
+                continue
+            # near first, turning little, and growing the imaged area outward from the start
+            cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn) + cfg.home_weight * np.hypot(x, y)
+            best = np.flatnonzero(ok)[np.argmin(cost[ok])]
+            return float(turn[best])
+        return None
+
+    def advance(self, attitude: Attitude | None = None) -> None:
+        """Dead-reckon over the period just flown (also for a frame that could not be used)."""
+        if attitude is not None and not (
+            math.isfinite(attitude.heading) and math.isfinite(attitude.pitch)
+        ):
+            attitude = None
+        if attitude is None:
+            self.attitude_missing += 1
+            if not self._warned:
+                log.warning("no ATTITUDE from the vehicle: the memory uses the commanded heading")
+                self._warned = True
+        self.dr.update(attitude)
+        self.periods += 1
+
+    def observe(
+        self, depth: np.ndarray, seg: np.ndarray, attitude: Attitude | None = None
+    ) -> np.ndarray:
+        """Advance the dead reckoning to this frame, return the mask of OOI pixels already
+        imaged, then add this frame's near seabed points to the memory."""
+        self.advance(attitude)
+        col, row, valid = self._cells(np.asarray(depth, np.float32))
+        now = self.periods
+        first = np.full(depth.shape, -1, np.int32)
+        first[valid] = self._first[row[valid], col[valid]]
+        seen = (first >= 0) & (first <= now - self.config.recent_periods)
+        seg = np.asarray(seg)
+        ooi = valid & (seg == OOI_ID)
+        self.obstacle_near = bool(((seg == OBSTACLE_ID) & (depth < self.config.clear_m)).any())
+        seen &= ooi
+        self.new_ooi_px = int(ooi.sum() - seen.sum())
+        new = valid & (first < 0)
+        self._first[row[new], col[new]] = now
+        self._ooi[row[ooi], col[ooi]] = True
+        obstacle = valid & (seg == OBSTACLE_ID)
+        self._obst[row[obstacle], col[obstacle]] = True
+        self.frames += 1
+        return seen
+
+    def _cells(self, depth: np.ndarray):
+        """Grid column, row and validity (a return within the usable range) of every pixel."""
+        h, w = depth.shape
+        rays = self._rays.get((h, w))
+        if rays is None:
+            cam = CameraConfig(
+                width=w,
+                height=h,
+                hfov_deg=self.camera.hfov_deg,
+                vfov_deg=self.camera.vfov_deg,
+                tilt_down_deg=self.camera.tilt_down_deg,
+            )
+            rays = self._rays[(h, w)] = cam.pixel_rays().astype(np.float32)
+        rot = camera_to_world(self.dr.heading, self.dr.pitch, self.camera.tilt_down_deg)
+        cam_pts = rays * depth[..., None]  # (h, w, 3) camera frame: right, down, forward
+        dx = cam_pts @ rot[0].astype(np.float32)
+        dy = cam_pts @ rot[1].astype(np.float32)
+        dz = cam_pts @ rot[2].astype(np.float32)
+        slant = np.sqrt(dx * dx + dy * dy + dz * dz)
+        valid = np.isfinite(slant) & (depth > 0) & (slant <= self.config.usable_range_m)
+        n = self._first.shape[0]
+        half = 0.5 * n * self.config.cell_m
+        col = np.floor((self.dr.x + dx + half) / self.config.cell_m)
+        row = np.floor((self.dr.y + dy + half) / self.config.cell_m)
+        valid &= (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        col = np.where(valid, col, 0).astype(np.intp)
+        row = np.where(valid, row, 0).astype(np.intp)
+        return col, row, valid

@@ -1,0 +1,150 @@
+"""The survey memory: dead reckoning from commands and attitude, the seen IR, no true pose."""
+
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from uivnav.actions import HOLD, Action, ActionTable
+from uivnav.errors import UivnavError
+from uivnav.perception.ir import segdepth
+from uivnav.perception.memory import DeadReckoning, MemoryConfig, SurveyMemory
+from uivnav.sensors import Attitude
+from uivnav.sim.camera import CameraConfig, camera_to_world
+
+CAMERA = CameraConfig(width=40, height=30)
+
+
+def flat_depth(altitude: float, pitch: float = 0.0, camera: CameraConfig = CAMERA) -> np.ndarray:
+    """z-depth of a flat seabed ``altitude`` below a camera at ``pitch``, max range elsewhere."""
+    rays = camera.pixel_rays()
+    down = -(rays @ camera_to_world(0.0, pitch, camera.tilt_down_deg)[2])
+    with np.errstate(divide="ignore"):
+        depth = np.where(down > 1e-6, altitude / down, camera.max_range_m)
+    return np.minimum(depth, camera.max_range_m).astype(np.float32)
+
+
+def test_dead_reckoning_along_a_commanded_path_returns_that_path():
+    table = ActionTable()
+    dr = DeadReckoning(step_m=1.0, actions=table, max_pitch_deg=30.0)
+    dr.update(None)  # the first frame: no motion yet
+    x = y = heading = 0.0
+    for yaw_class in (3, 3, 1, 1, 0, 3, 6, 5, 3):
+        action = Action(yaw_class, 3)
+        dr.command(action)
+        dr.update(None)  # the next frame, with no attitude: the commanded heading
+        heading += table.yaw_change_rad(yaw_class)
+        x, y = x + math.cos(heading), y + math.sin(heading)
+        assert (dr.x, dr.y) == pytest.approx((x, y))
+        assert dr.heading == pytest.approx(heading % (2 * math.pi))
+
+
+def test_reported_attitude_overrides_the_commanded_heading_and_pitch():
+    dr = DeadReckoning(step_m=2.0, actions=ActionTable(), max_pitch_deg=30.0)
+    dr.update(Attitude(math.pi / 2, 0.0))
+    dr.command(Action(0, 3))  # commanded 15° right, but the compass says north
+    dr.update(Attitude(math.pi / 2, math.radians(60.0)))  # nose up 60°: half the run is climb
+    assert (dr.x, dr.y) == pytest.approx((0.0, 1.0), abs=1e-9)
+
+
+def test_the_seen_ir_marks_a_patch_on_the_second_pass_over_it():
+    memory = SurveyMemory(MemoryConfig(recent_periods=10), CAMERA)
+    depth = flat_depth(3.0)  # the view spans about 1.6–9.5 m ahead: 8 periods
+    seg = np.ones(depth.shape, np.uint8)  # all OOI
+    heading = 0.0
+    seen_first_pass = []
+    for _ in range(12):  # east for 12 m: nothing ahead is seen on the way out
+        seen_first_pass.append(memory.observe(depth, seg, Attitude(heading)).sum())
+        memory.command(HOLD)
+    assert max(seen_first_pass) == 0
+    memory.command(Action(3, 3))
+    memory.observe(depth, seg, Attitude(math.pi))  # turned round: looking back west
+    memory.command(HOLD)
+    seen = memory.observe(depth, seg, Attitude(math.pi))
+    assert seen.mean() > 0.5  # the patch flown over is drawn apart now
+    ir = segdepth(depth, seg, 20.0, seen=seen)
+    fresh = segdepth(depth, seg, 20.0)
+    grey = (ir[..., 0] == ir[..., 1]) & (ir[..., 1] == ir[..., 2])
+    np.testing.assert_array_equal(grey, seen)  # seen OOI is background grey, new OOI colour
+    np.testing.assert_array_equal(ir[~seen], fresh[~seen])
+
+
+def test_reset_forgets_everything():
+    memory = SurveyMemory(MemoryConfig(recent_periods=1), CAMERA)
+    depth, seg = flat_depth(3.0), np.ones((30, 40), np.uint8)
+    memory.observe(depth, seg, Attitude(0.0))
+    assert memory.imaged_cells > 0
+    memory.reset()
+    assert memory.imaged_cells == 0 and (memory.dr.x, memory.dr.y) == (0.0, 0.0)
+    assert memory.observe(depth, seg, Attitude(0.0)).sum() == 0
+
+
+def test_no_attitude_warns_once_and_falls_back_to_the_commanded_heading(caplog):
+    memory = SurveyMemory(camera=CAMERA)
+    depth, seg = flat_depth(3.0), np.zeros((30, 40), np.uint8)
+    with caplog.at_level(logging.WARNING):
+        for _ in range(3):
+            memory.observe(depth, seg, None)
+            memory.command(Action(2, 3))
+        memory.observe(depth, seg, Attitude(float("nan")))  # a garbled reading counts as none
+    assert memory.attitude_missing == 4
+    assert sum("no ATTITUDE" in r.message for r in caplog.records) == 1
+    assert memory.dr.heading == pytest.approx((-3 * math.radians(5.0)) % (2 * math.pi))
+
+
+@pytest.mark.parametrize(
+    "bad", [{"cell_m": 0.0}, {"step_m": float("nan")}, {"recent_periods": 0}, {"extent_m": 1e9}]
+)
+def test_bad_memory_settings_are_refused(bad):
+    with pytest.raises(UivnavError, match="memory"):
+        MemoryConfig(**bad)
+
+
+def test_a_seen_mask_of_another_shape_is_refused():
+    with pytest.raises(UivnavError, match="seen mask shape"):
+        segdepth(np.ones((4, 4)), np.ones((4, 4), np.uint8), seen=np.ones((2, 2), bool))
+
+
+def test_with_nothing_new_in_view_the_search_turns_toward_the_reefs_frontier():
+    memory = SurveyMemory(camera=CAMERA)
+    depth = flat_depth(3.0)
+    reef, sand = np.ones(depth.shape, np.uint8), np.zeros(depth.shape, np.uint8)
+    memory.observe(depth, reef, Attitude(math.pi / 2))  # a reef imaged to the north
+    assert memory.search(HOLD) == HOLD  # the policy decides while new OOI is in view
+    memory.command(HOLD)
+    memory.observe(depth, sand, Attitude(0.0))  # now facing east: sand only
+    turn = memory.search(Action(3, 2))
+    assert turn.yaw_class == 6 and turn.pitch_class == 2  # hardest left, the policy's pitch
+    assert memory.searching == 1
+
+
+def test_without_a_frontier_the_policy_keeps_the_helm():
+    memory = SurveyMemory(camera=CAMERA)
+    nothing = np.full((30, 40), 20.0, np.float32)  # no return within the usable range
+    memory.observe(nothing, np.zeros((30, 40), np.uint8), Attitude(0.0))
+    assert memory.imaged_cells == 0
+    assert memory.search(Action(1, 3)) == Action(1, 3) and memory.searching == 0
+
+
+def test_with_no_reef_frontier_the_search_grows_the_imaged_area():
+    memory = SurveyMemory(camera=CAMERA)
+    sand = np.zeros((30, 40), np.uint8)
+    memory.observe(flat_depth(3.0), sand, Attitude(0.0))  # sand imaged ahead (east)
+    turn = memory.search(HOLD)
+    assert memory.searching == 1 and turn.pitch_class == 3  # steered toward the imaged edge
+
+
+def test_the_search_never_heads_at_a_remembered_obstacle():
+    memory = SurveyMemory(camera=CAMERA)
+    depth = flat_depth(3.0)
+    reef, sand = np.ones(depth.shape, np.uint8), np.zeros(depth.shape, np.uint8)
+    memory.observe(depth, reef, Attitude(math.pi / 2))  # a reef imaged to the north
+    memory.command(HOLD)
+    memory.observe(depth, sand, Attitude(0.0))
+    assert memory.search(HOLD).yaw_class == 6  # hardest left, toward the reef
+    memory._obst[:] = True  # an obstacle remembered all around: no heading is clear
+    assert memory.search(Action(2, 3)) == Action(2, 3)  # the policy keeps the helm
+    memory._obst[:] = False
+    memory._obst[memory._obst.shape[0] // 2 + 4, memory._obst.shape[1] // 2] = True  # 2 m north
+    assert memory.search(HOLD).yaw_class < 6  # the hardest left would pass it: a gentler one

@@ -1,0 +1,51 @@
+"""The survey memory inside the flown method: it never reads the true pose."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from uivnav.evaluate.benchmark import METHODS, MethodContext
+from uivnav.policy.controllers import check_shipped_models
+from uivnav.sim.camera import CameraConfig
+from uivnav.sim.rollout import fly
+from uivnav.sim.scenarios import Canvas
+from uivnav.sim.vehicle import Pose, VehicleConfig
+from uivnav.sim.world import StartPose
+
+pytestmark = pytest.mark.skipif(check_shipped_models() is not None, reason="no shipped models")
+
+
+class PoisonedPose:
+    """Hands the wrapped controller a garbage true pose (the attitude stays what it is)."""
+
+    def __init__(self, inner, rng: np.random.Generator) -> None:
+        self.inner, self.rng = inner, rng
+        self.name, self.needs_frames = inner.name, inner.needs_frames
+
+    def reset(self, prior, start, vehicle, rng) -> None:
+        self.inner.reset(prior, start, vehicle, rng)
+
+    def act(self, obs):
+        garbage = Pose(*self.rng.uniform(-1e3, 1e3, 5))
+        return self.inner.act(dataclasses.replace(obs, pose=garbage))
+
+    def done(self) -> bool:
+        return self.inner.done()
+
+
+def _site():
+    c = Canvas(24.0, 16.0, 0.25)
+    c.ooi = c.ellipse(14.0, 8.0, 6.0, 3.0)
+    return c.site("poison", "oyster", StartPose(3.0, 8.0, 0.0, 4.0))
+
+
+def test_a_controller_handed_a_poisoned_true_pose_acts_the_same():
+    site, camera, vehicle = _site(), CameraConfig(), VehicleConfig()
+    ctx = MethodContext(site, camera, vehicle, 0)
+    clean = fly(site, METHODS["uivnav"].build(ctx), budget_m=14.0, seed=3)
+    poisoned_controller = PoisonedPose(METHODS["uivnav"].build(ctx), np.random.default_rng(9))
+    poisoned = fly(site, poisoned_controller, budget_m=14.0, seed=3)
+    np.testing.assert_array_equal(clean.actions, poisoned.actions)
+    assert clean.steps >= 12
+    assert poisoned_controller.inner.navigator.memory.imaged_cells > 0  # the memory was in use

@@ -1,0 +1,138 @@
+"""The safety layer: thresholds from the vehicle, slow / stop-and-turn / hold, sonar handling."""
+
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from uivnav.actions import STOP, Action
+from uivnav.errors import UivnavError
+from uivnav.policy.shield import Shield, ShieldConfig
+from uivnav.sim.camera import CameraConfig, camera_to_world
+
+from .synth import H, W
+
+CAM = CameraConfig(80, 60)
+
+
+def wall_depth(distance_m: float, cam: CameraConfig = CAM) -> np.ndarray:
+    """Z-depth of a vertical wall ``distance_m`` ahead of the camera (far where it is not)."""
+    rays = (
+        cam.pixel_rays().reshape(-1, 3).astype(np.float64)
+        @ camera_to_world(0.0, 0.0, cam.tilt_down_deg).T
+    )
+    with np.errstate(divide="ignore"):
+        depth = np.where(rays[:, 0] > 0, distance_m / rays[:, 0], cam.max_range_m)
+    return np.minimum(depth, cam.max_range_m).reshape(cam.height, cam.width).astype(np.float32)
+
+
+def _shield(**kw) -> Shield:
+    return Shield(ShieldConfig(camera=CAM, **kw))
+
+
+def test_thresholds_follow_from_the_vehicle():
+    s = _shield()
+    assert s.required_m(0.5, 1.0) == pytest.approx(1.0 + 0.5 + 0.5)  # run + brake + margin
+    assert s.required_m(0.5, 0.0) == pytest.approx(0.5 + 0.5)
+    assert s.clear_m == pytest.approx(3.0)
+
+
+def test_far_wall_passes_near_wall_slows_close_wall_stops_and_turns():
+    s = _shield()
+    a = Action(3, 2)
+    assert s.filter(a, depth=wall_depth(10.0)) is a and s.interventions == 0
+    slow = s.filter(a, depth=wall_depth(1.7))
+    assert slow == Action(3, 2, 0.5) and s.interventions == 1
+    s.reset()
+    out = s.filter(a, depth=wall_depth(0.8), pitch=math.radians(10))
+    assert out.surge == 0.0 and out.yaw_class in (0, 6) and s.state == "turn"
+    assert out.pitch_class > 3  # levels the nose (pitch down)
+    assert s.interventions == 1
+    assert s.filter(a, depth=wall_depth(0.8)).yaw_class == out.yaw_class  # keeps its side
+    back = s.filter(a, depth=wall_depth(10.0))
+    assert back == a and s.state == "pass" and s.interventions == 1
+
+
+def test_no_free_bearing_stops_and_holds():
+    s = _shield()
+    outs = [s.filter(Action(3, 3), depth=wall_depth(0.8)) for _ in range(30)]
+    assert all(o.surge == 0.0 for o in outs)
+    assert outs[23].yaw_class != 3 and outs[24] == STOP and outs[-1] == STOP
+    assert s.state == "hold" and s.interventions == 1
+
+
+def test_sonar_alone_triggers_and_bad_readings_are_counted():
+    s = _shield()
+    for bad in (math.nan, -1.0, 0.1, 500.0, "x"):
+        assert s.filter(Action(3, 3), sonar_m=bad) == Action(3, 3)
+    assert s.bad_sonar == 5 and s.sensors == "camera"
+    assert s.filter(Action(3, 3), sonar_m=math.inf) == Action(3, 3)
+    assert s.sensors == "camera+sonar"
+    assert s.filter(Action(3, 3), sonar_m=0.9).surge == 0.0
+
+
+def test_silent_sonar_falls_back_to_camera_with_a_warning(caplog):
+    s = _shield(sonar_timeout_periods=3)
+    assert s.filter(Action(3, 3), sonar_m=math.inf) == Action(3, 3)  # answers: no target
+    with caplog.at_level(logging.WARNING, logger="uivnav.policy.shield"):
+        for _ in range(3):
+            s.filter(Action(3, 3), depth=wall_depth(10.0))
+    assert s.sonar_silent and s.sensors == "camera"
+    assert "camera only" in caplog.text
+    assert s.filter(Action(3, 3), depth=wall_depth(10.0)) == Action(3, 3)
+
+
+def test_missed_reading_is_dead_reckoned_from_the_last():
+    s = _shield()
+    assert s.filter(Action(3, 3), sonar_m=2.6) == Action(3, 3)  # cruise: 1 m flown
+    assert s.filter(Action(3, 3), sonar_m=None).surge < 1.0  # 1.6 m left: slow
+
+
+def _turns_after_echo(memory_periods: int) -> int:
+    s = _shield(echo_memory_periods=memory_periods)
+    assert s.filter(Action(3, 3), sonar_m=0.8).yaw_class == 6  # stop, turn left in place
+    for turns in range(24):  # the beam has left the wall: no echo from now on
+        out = s.filter(Action(3, 3), sonar_m=math.inf)
+        if s.state == "pass":
+            return turns
+        assert out.yaw_class == 6 and out.surge == 0.0
+    raise AssertionError("never handed back")
+
+
+def test_echoes_swept_while_turning_are_remembered():
+    remembered, forgotten = _turns_after_echo(12), _turns_after_echo(1)
+    assert forgotten <= 1 < remembered < 12  # kept turning until the wall left the corridor
+
+
+@pytest.mark.parametrize("kw", [{"margin_m": math.nan}, {"min_pixels": 0}, {"half_width_m": -1}])
+def test_config_rejects_bad_values(kw):
+    with pytest.raises(UivnavError, match="shield"):
+        ShieldConfig(**kw)
+
+
+def test_navigator_consults_its_shield(tmp_path):
+    import torch
+
+    from uivnav.policy.model import PolicyConfig, PolicyMeta, PolicyNet
+    from uivnav.policy.navigator import Navigator
+    from uivnav.policy.onnx_policy import export_onnx
+
+    torch.manual_seed(0)
+    model = PolicyNet(PolicyConfig(height=H, width=W)).eval()
+    policy = export_onnx(model, PolicyMeta(model.config), tmp_path / "p.onnx")
+    cam = CameraConfig(W * 2, H * 2)
+    depth = wall_depth(0.8, cam)
+
+    class Fixed:
+        def predict(self, rgb):
+            return depth, np.zeros(depth.shape, np.uint8)
+
+    nav = Navigator(Fixed(), policy, shield=Shield(ShieldConfig(camera=cam)))
+    rgb = np.zeros((H * 2, W * 2, 3), np.uint8)
+    assert nav.act(rgb).surge == 0.0 and nav.last_depth.shape == depth.shape
+    assert nav.shield.interventions == 1
+    nav.reset()
+    assert nav.shield.interventions == 0 and nav.shield.state == "pass"
+    bare = Navigator(Fixed(), policy)
+    assert bare.act(rgb).surge == 1.0
