@@ -29,11 +29,14 @@ nav:
   - Results:
       - Results: results.md
       - Benchmark report: benchmark/report.md
+      - "Coverage at 300 m": coverage/report.md
   - Performance notes: performance.md
   - Deployment guide: deployment.md
   - "Confined water: the safety layer": safety.md
+  - "Covering the reef: the survey memory": memory.md
   - Scale-out: scale-out.md
   - Stages in depth:
       - Perception: perception/README.md
+      - Your own footage: own-footage.md
       - Policy: policy/README.md
       - Render gallery: gallery/README.md

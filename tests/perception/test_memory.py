@@ -148,3 +148,14 @@ def test_the_search_never_heads_at_a_remembered_obstacle():
     memory._obst[:] = False
     memory._obst[memory._obst.shape[0] // 2 + 4, memory._obst.shape[1] // 2] = True  # 2 m north
     assert memory.search(HOLD).yaw_class < 6  # the hardest left would pass it: a gentler one
+
+
+def test_what_stands_out_of_the_seabed_is_an_obstacle_even_unsegmented():
+    memory = SurveyMemory(camera=CAMERA)
+    depth, sand = flat_depth(3.0), np.zeros((30, 40), np.uint8)
+    memory.observe(depth, sand, Attitude(0.0))
+    assert not memory.obstacle_near and not memory._obst.any()  # flat seabed: nothing stands
+    wall = depth.copy()
+    wall[:15, 15:25] = 4.0  # a pillar 4 m ahead in the upper middle of the view
+    memory.observe(wall, sand, Attitude(0.0))
+    assert memory.obstacle_near and memory._obst.any()

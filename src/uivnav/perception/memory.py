@@ -27,8 +27,8 @@ simulator's true pose:
   on; with none, the nearest edge of the imaged area — weighing distance, the turn and
   (``home_weight``) the distance from the start, so the imaged area grows outward from where the
   survey began instead of running off in one direction. With no frontier within
-  ``search_radius_m``, or with an obstacle closer than ``clear_m`` in view (avoiding it is the
-  policy's and the safety layer's job), the policy's action stands. The turn it takes is the one
+  ``search_radius_m``, or with an obstacle in the corridor ``clear_m`` ahead (avoiding it is
+  the policy's and the safety layer's job), the policy's action stands. The turn it takes is the one
   nearest the frontier's bearing whose next ``clear_m`` keep ``OBSTACLE_MARGIN_M`` from every
   cell where an obstacle was imaged; with none, the policy's. Pitch stays the policy's.
 
@@ -54,6 +54,7 @@ log = logging.getLogger(__name__)
 
 OOI_ID, OBSTACLE_ID = 1, 2
 OBSTACLE_MARGIN_M = 2.0  # the search never heads within this of a remembered obstacle
+OBSTACLE_RISE_M = 1.0  # a point this far above the seabed is an obstacle (reef relief is less)
 
 
 @dataclass(frozen=True)
@@ -271,26 +272,31 @@ class SurveyMemory:
         """Advance the dead reckoning to this frame, return the mask of OOI pixels already
         imaged, then add this frame's near seabed points to the memory."""
         self.advance(attitude)
-        col, row, valid = self._cells(np.asarray(depth, np.float32))
+        col, row, valid, standing, ahead, side = self._cells(np.asarray(depth, np.float32))
         now = self.periods
         first = np.full(depth.shape, -1, np.int32)
         first[valid] = self._first[row[valid], col[valid]]
         seen = (first >= 0) & (first <= now - self.config.recent_periods)
         seg = np.asarray(seg)
         ooi = valid & (seg == OOI_ID)
-        self.obstacle_near = bool(((seg == OBSTACLE_ID) & (depth < self.config.clear_m)).any())
+        # an obstacle is what the seg net calls one or what stands out of the seabed
+        obstacle = valid & ((seg == OBSTACLE_ID) | standing)
+        corridor = (ahead > 0) & (ahead < self.config.clear_m) & (np.abs(side) < OBSTACLE_MARGIN_M)
+        self.obstacle_near = bool((obstacle & corridor).any())
         seen &= ooi
         self.new_ooi_px = int(ooi.sum() - seen.sum())
         new = valid & (first < 0)
         self._first[row[new], col[new]] = now
         self._ooi[row[ooi], col[ooi]] = True
-        obstacle = valid & (seg == OBSTACLE_ID)
         self._obst[row[obstacle], col[obstacle]] = True
         self.frames += 1
         return seen
 
     def _cells(self, depth: np.ndarray):
-        """Grid column, row and validity (a return within the usable range) of every pixel."""
+        """Per pixel: grid column, row, validity (a return within the usable range), whether its
+        point stands more than ``OBSTACLE_RISE_M`` above the seabed (the median height of the
+        bottom quarter of the image, which looks at the seabed just ahead), and its distance
+        ahead of and to the left of the vehicle."""
         h, w = depth.shape
         rays = self._rays.get((h, w))
         if rays is None:
@@ -316,4 +322,8 @@ class SurveyMemory:
         valid &= (col >= 0) & (col < n) & (row >= 0) & (row < n)
         col = np.where(valid, col, 0).astype(np.intp)
         row = np.where(valid, row, 0).astype(np.intp)
-        return col, row, valid
+        bottom = valid[3 * h // 4 :]
+        seabed = float(np.median(dz[3 * h // 4 :][bottom])) if bottom.any() else -np.inf
+        standing = valid & (dz > seabed + OBSTACLE_RISE_M)
+        ch, sh = math.cos(self.dr.heading), math.sin(self.dr.heading)
+        return col, row, valid, standing, dx * ch + dy * sh, dy * ch - dx * sh
