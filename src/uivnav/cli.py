@@ -1036,7 +1036,7 @@ def _run_ros2(args) -> int:
         ros_args=tuple(args.ros_args),
         sonar=args.sonar,
     )
-    return _deploy_exit(run_ros2(cfg, make_navigator(args.navigator)))
+    return _deploy_exit(run_ros2(cfg, make_navigator(args.navigator, cfg.loop.period_s)))
 
 
 def _add_sim_vehicle(sub) -> None:

@@ -119,6 +119,20 @@ def test_ctrl_c_goes_neutral_then_disarms_after_grace():
     assert_shutdown_clean(veh)
 
 
+def test_ctrl_c_stops_the_loop_even_when_a_library_replaced_the_sigint_handler():
+    src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as rclpy or a runner might
+    try:
+        loop, summary, events = run_with(
+            src, nav, veh, after=lambda: os.kill(os.getpid(), signal.SIGINT), grace_s=0.2
+        )
+        assert summary.reason == "interrupted"
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # handed back as it was
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert_shutdown_clean(veh)
+
+
 def test_request_stop_from_another_thread():
     src, nav, veh = FakeSource(), FakeNavigator(), FakeVehicle()
     loop = DeployLoop(src, nav, veh, LoopConfig(**{**FAST, "grace_s": 0.1}))

@@ -62,5 +62,6 @@ def test_bad_config_values_are_named():
         PolicyConfig(backbone="vgg16")
     with pytest.raises(UivnavError, match="8×120"):
         PolicyConfig(width=8)
-    with pytest.raises(UivnavError, match="max_depth_m"):
-        IRSpec(max_depth_m=0)
+    for bad in (0, float("inf"), float("nan")):
+        with pytest.raises(UivnavError, match="max_depth_m"):
+            IRSpec(max_depth_m=bad)

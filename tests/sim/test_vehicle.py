@@ -68,3 +68,28 @@ def test_bad_config_rejected():
 
     with pytest.raises(UivnavError, match="speed_mps"):
         VehicleConfig(speed_mps=0)
+
+
+def test_a_current_carries_a_stopped_vehicle_and_is_swept_for_collisions(half_ooi_site):
+    from uivnav.sim.vehicle import Drift, DriftConfig
+
+    rng = np.random.default_rng(0)
+    east = Drift((0.5, 0.0), 1.0, 0.0, rng)  # 0.5 m/s east, true speed, no heading error
+    stopped = Pose(2.0, 7.0, 5.0, math.pi / 2, 0.0, 0.0)
+    r = step(half_ooi_site, stopped, Action(3, 3, surge=0.0), CFG, east)
+    assert r.pose.x == pytest.approx(2.0 + 0.5 * CFG.period_s) and r.pose.y == pytest.approx(7.0)
+    assert len(r.path) > 10  # swept in short sub-steps, not one jump
+    near_block = Pose(13.5, 2.0, 0.5, math.pi / 2, 0.0, 0.0)  # obstacle block at x 14–16 m
+    assert step(half_ooi_site, near_block, Action(3, 3, surge=0.0), CFG, east).collided
+    drawn = DriftConfig(current_mps=0.2, speed_error=0.1, heading_noise_deg=2.0).draw(rng)
+    assert math.hypot(*drawn.current) == pytest.approx(0.2) and 0.9 <= drawn.speed_factor <= 1.1
+    assert DriftConfig().active is False
+
+
+@pytest.mark.parametrize("bad", [{"current_mps": -0.1}, {"speed_error": float("nan")}])
+def test_bad_drift_is_refused(bad):
+    from uivnav.errors import UivnavError
+    from uivnav.sim.vehicle import DriftConfig
+
+    with pytest.raises(UivnavError, match="must be a number"):
+        DriftConfig(**bad)

@@ -365,8 +365,8 @@ class DeployLoop:
                 wait = min(next_tick, time.monotonic() + 1.0 / cfg.poll_hz) - time.monotonic()
                 self._stop_event.wait(max(0.0, wait))
         finally:
-            if installed is not None:
-                signal.signal(signal.SIGTERM, installed)
+            for sig, previous in (installed or {}).items():
+                signal.signal(sig, previous)
 
     @staticmethod
     def _describe(causes: dict[str, str]) -> str:
@@ -514,13 +514,16 @@ class DeployLoop:
         self._disarm()
 
     def _install_sigterm(self):
+        """Our own SIGTERM and SIGINT handlers while the loop runs (in the main thread): Ctrl-C
+        stops the loop even when a library (rclpy, a test runner) has replaced Python's default
+        SIGINT handler. Returns the handlers to restore."""
         if threading.current_thread() is not threading.main_thread():
             return None
 
         def handler(signum, frame):
-            self.request_stop("SIGTERM")
+            self.request_stop("SIGTERM" if signum == signal.SIGTERM else "interrupted")
 
-        return signal.signal(signal.SIGTERM, handler)
+        return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
 
     def _event(self, level: str, message: str) -> None:
         # observers (the status line, the recording) are where events show; the log repeats
@@ -580,8 +583,10 @@ def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 
     raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
 
 
-def make_navigator(name: str):
-    """``default``: the shipped Navigator; ``hold``: :class:`HoldNavigator` (testing only)."""
+def make_navigator(name: str, period_s: float = 2.0):
+    """``default``: the shipped Navigator with its survey memory (dead-reckoning one period of
+    ``period_s`` at the nominal cruise speed a tick) and safety layer; ``hold``:
+    :class:`HoldNavigator` (testing only)."""
     if name == "hold":
         return HoldNavigator()
     if name == "default":
@@ -589,10 +594,11 @@ def make_navigator(name: str):
             from uivnav.policy.navigator import Navigator
         except ImportError as exc:
             raise UivnavError(f"the Navigator is not available ({exc})") from None
-        from uivnav.perception.memory import SurveyMemory
+        from uivnav.perception.memory import CRUISE_MPS, MemoryConfig, SurveyMemory
         from uivnav.policy.shield import Shield
 
-        return Navigator.default(memory=SurveyMemory(), shield=Shield())  # + the safety layer
+        memory = SurveyMemory(MemoryConfig(step_m=CRUISE_MPS * period_s))
+        return Navigator.default(memory=memory, shield=Shield())  # + the safety layer
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
 
@@ -605,7 +611,7 @@ def deploy(cfg: DeployConfig) -> RunSummary:
 
     source = make_source(cfg.source, fps=cfg.loop.rate_hz)
     vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
-    navigator = make_navigator(cfg.navigator)
+    navigator = make_navigator(cfg.navigator, cfg.loop.period_s)
     with ExitStack() as stack:
         observers: list = [StatusLine()] if cfg.status_line else []
         if cfg.record:

@@ -53,6 +53,7 @@ from uivnav.sim.camera import CameraConfig, camera_to_world
 log = logging.getLogger(__name__)
 
 OOI_ID, OBSTACLE_ID = 1, 2
+CRUISE_MPS = 0.5  # the BlueROV2's survey speed (the simulator's default): step_m = this × period
 OBSTACLE_MARGIN_M = 2.0  # the search never heads within this of a remembered obstacle
 OBSTACLE_RISE_M = 1.0  # a point this far above the seabed is an obstacle (reef relief is less)
 

@@ -6,6 +6,7 @@ policy's ONNX metadata with ONNX Runtime alone, without importing torch.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 from uivnav.actions import ActionTable
@@ -60,8 +61,10 @@ class IRSpec:
     max_depth_m: float = 20.0
 
     def __post_init__(self) -> None:
-        if not self.max_depth_m > 0:
-            raise UivnavError(f"IR max_depth_m must be positive, got {self.max_depth_m!r}")
+        if not (math.isfinite(self.max_depth_m) and self.max_depth_m > 0):
+            raise UivnavError(
+                f"IR max_depth_m must be a positive number of metres, got {self.max_depth_m!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -147,7 +147,8 @@ class Navigator:
         """The memory's frontier search (when nothing new is in view) and the safety layer's say
         (:mod:`uivnav.policy.shield`) on the policy's action, then tell the memory what is flown
         next (dead-reckoning a frame it did not see)."""
-        if self.memory is not None:
+        acted = self.last_probs is not None  # the policy acted on this frame (not a HOLD)
+        if self.memory is not None and acted and self.memory.periods != periods:
             action = self.memory.search(action)
         if self.shield is not None:
             pitch = None if attitude is None else attitude.pitch

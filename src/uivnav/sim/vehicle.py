@@ -183,17 +183,18 @@ def step(
     length, u_end = surge_profile(
         u0, action.surge * config.speed_mps, config.period_s, config.surge_accel_mps2
     )
-    n = max(1, int(math.ceil(length / config.substep_m)))
-    ds = length / n
     direction = np.array(
         [math.cos(pitch) * math.cos(heading), math.cos(pitch) * math.sin(heading), math.sin(pitch)]
     )
-    if drift is not None:  # per sub-step: the vehicle's own run plus what the current adds
-        dt = config.period_s / n
-        direction = direction * drift.speed_factor
-    move = ds * direction  # one sub-step's run (the current's share added below)
-    if drift is not None:
-        move[:2] += np.array(drift.current) * dt
+    # sub-steps no longer than substep_m, so a collision is found where it happens
+    if drift is None:
+        n = max(1, int(math.ceil(length / config.substep_m)))
+        move = (length / n) * direction
+    else:  # the vehicle's own run at its true speed, plus what the current carries it
+        total = length * drift.speed_factor * direction
+        total[:2] += np.array(drift.current) * config.period_s
+        n = max(1, int(math.ceil(float(np.linalg.norm(total)) / config.substep_m)))
+        move = total / n
     z_top = site.water_depth_m - config.surface_margin_m
     pts = [np.array([pose.x, pose.y, pose.z])]
     collided = out = False
