@@ -112,3 +112,24 @@ class Events:
 
     def text(self):
         return "\n".join(m for _, _, m in self.events)
+
+
+def feed_frames(node, ctx, topic: str, node_thread, timeout_s: float = 10.0):
+    """Publish a grey 32×24 frame on ``topic`` from the test node while ``node_thread`` (the
+    node under test) runs, then join it; returns the executor for any last spins."""
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Image
+
+    from uivnav.deploy.ros2_msgs import rgb_to_image
+
+    pub = node.create_publisher(Image, topic, 1)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    node_thread.start()
+    frame = rgb_to_image(np.full((24, 32, 3), 90, np.uint8))
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and node_thread.is_alive():
+        pub.publish(frame)
+        ex.spin_once(timeout_sec=0.05)
+    node_thread.join(timeout=5.0)
+    return ex

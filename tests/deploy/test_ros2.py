@@ -3,11 +3,10 @@
 import json
 import os
 import threading
-import time
 
 import numpy as np
 import pytest
-from deploy_fakes import FakeNavigator
+from deploy_fakes import FakeNavigator, feed_frames
 
 from uivnav.actions import Action
 from uivnav.deploy.ros2_msgs import ros2_import_error
@@ -43,13 +42,11 @@ def test_image_conversions():
 def test_node_takes_frames_and_publishes_actions_ir_status():
     import rclpy
     from geometry_msgs.msg import Twist
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import Image
     from std_msgs.msg import String, UInt8MultiArray
 
     from uivnav.deploy.loop import LoopConfig
-    from uivnav.deploy.ros2_msgs import rgb_to_image
     from uivnav.deploy.ros2_node import Ros2Config, run_ros2
 
     nav = FakeNavigator(Action(0, 5))
@@ -67,16 +64,7 @@ def test_node_takes_frames_and_publishes_actions_ir_status():
         node.create_subscription(Twist, "/uivnav/cmd_vel", got["cmd_vel"].append, 10)
         node.create_subscription(Image, "/uivnav/ir", got["ir"].append, 10)
         node.create_subscription(String, "/uivnav/status", got["status"].append, 10)
-        pub = node.create_publisher(Image, "/test_cam", 1)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        node_thread.start()
-        frame = rgb_to_image(np.full((24, 32, 3), 90, np.uint8))
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and node_thread.is_alive():
-            pub.publish(frame)
-            ex.spin_once(timeout_sec=0.05)
-        node_thread.join(timeout=5.0)
+        ex = feed_frames(node, ctx, "/test_cam", node_thread)
         for _ in range(10):
             ex.spin_once(timeout_sec=0.02)
     finally:

@@ -2,10 +2,9 @@
 
 import os
 import threading
-import time
 
-import numpy as np
 import pytest
+from deploy_fakes import feed_frames
 
 from uivnav.actions import HOLD
 from uivnav.deploy.ros2_msgs import ros2_import_error
@@ -33,13 +32,10 @@ class SonarNavigator:
 
 def test_node_passes_sonar_readings_to_the_navigator():
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from sensor_msgs.msg import Image
 
     from uivnav.deploy.loop import LoopConfig
     from uivnav.deploy.ping import PingServer
-    from uivnav.deploy.ros2_msgs import rgb_to_image
     from uivnav.deploy.ros2_node import Ros2Config, run_ros2
 
     server = PingServer("udpin:127.0.0.1:0", lambda: 3.5).start()
@@ -52,16 +48,7 @@ def test_node_passes_sonar_readings_to_the_navigator():
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = rclpy.create_node("sonar_tester", context=ctx)
-        pub = node.create_publisher(Image, "/sonar_cam", 1)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        node_thread.start()
-        frame = rgb_to_image(np.full((24, 32, 3), 90, np.uint8))
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and node_thread.is_alive():
-            pub.publish(frame)
-            ex.spin_once(timeout_sec=0.05)
-        node_thread.join(timeout=5.0)
+        feed_frames(node, ctx, "/sonar_cam", node_thread)
     finally:
         ctx.try_shutdown()
         server.stop()
