@@ -1,7 +1,6 @@
 """The README stays a newcomer's page, its links and the docs site's pages exist, nothing cites
 the design contract outside the repository, and the CLI reference covers every option."""
 
-import argparse
 import importlib.util
 import re
 from pathlib import Path
@@ -59,28 +58,20 @@ def test_every_page_of_the_site_exists():
     assert all((ROOT / hook).is_file() for hook in config["hooks"])
 
 
-def _parsers(parser, prefix="uivnav"):
-    yield prefix, parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                yield from _parsers(sub, f"{prefix} {name}")
-
-
 def test_cli_reference_covers_every_command_and_option():
-    from uivnav.cli import build_parser
+    from uivnav.cli.main import every_command
+    from uivnav.cli.options import options
 
     hooks = _hooks()
     assert hooks.MARKER in (ROOT / "docs" / "cli.md").read_text()
     text = hooks.cli_reference()
-    for command, parser in list(_parsers(build_parser()))[1:]:
-        section = text.split(f"`{command}`\n", 1)
-        assert len(section) == 2, command
+    for command in every_command():
+        section = text.split(f"`uivnav {command.name}`\n", 1)
+        assert len(section) == 2, command.name
         body = section[1].split("\n#", 1)[0]
-        for action in parser._actions:
-            for flag in action.option_strings:
-                if flag not in ("-h", "--help"):
-                    assert flag in body, f"{command} {flag}"
+        for option in options(command):
+            for flag in option.flags:
+                assert flag in body, f"{command.name} {flag}"
 
 
 def test_the_hook_fills_only_the_cli_page():

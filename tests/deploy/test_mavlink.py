@@ -101,13 +101,16 @@ def test_driver_against_the_emulator(sim):
     assert sim.channels[:6] == [1500] * 6
 
 
-def test_heartbeat_loss_is_seen(sim):
+def test_heartbeat_loss_is_seen_and_a_stale_attitude_is_dropped(sim):
     veh = MavlinkVehicle(MavlinkConfig(f"udpin:127.0.0.1:{sim.gcs_port}", connect_timeout_s=3.0))
     with veh:
+        time.sleep(0.3)
         assert veh.status().heartbeat_age_s < 1.5
+        assert veh.status().attitude is not None
         sim.cut_link()
         time.sleep(1.6)
         assert veh.status().heartbeat_age_s > 1.5
+        assert veh.status().attitude is None  # older than attitude_max_age_s (1 s)
         sim.cut_link(False)
 
 

@@ -232,3 +232,7 @@ def test_generated_validation_sites_are_fixed_and_only_added_when_asked():
         BenchmarkConfig(tanks=1.5)
     with pytest.raises(UivnavError, match="generated"):
         BenchmarkConfig(generated=True)
+    later = bench._resolve_sites(BenchmarkConfig(generated=1, first_site=1))[0][0]
+    assert later.name == "generated_001" and np.array_equal(later.classes, sites[1][0].classes)
+    with pytest.raises(UivnavError, match="first_site"):
+        BenchmarkConfig(generated=1, first_site=-1)

@@ -52,3 +52,29 @@ def test_tanks_change_only_the_policy_stages(tmp_path):
     assert tanks["policy_data"]["tanks"] == tanks["dagger"]["tanks"] == 1
     changed = {name for name in plain if plain[name] != tanks[name]}
     assert changed == {"policy_data", "dagger"}  # later stages follow through their deps
+
+
+def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
+    from dataclasses import replace
+
+    from uivnav.evaluate.reproduce import PROFILES, build_stages
+
+    def params(profile):
+        cfg = ReproduceConfig(profile=profile, out=str(tmp_path))
+        return {s.name: s.params for s in build_stages(cfg)}
+
+    quick, dr = params("quick"), params("quick_dr")
+    assert "perception_randomize" not in quick["data_oyster"]  # stamps of older runs hold
+    assert dr["data_oyster"]["perception_randomize"] is True
+    assert dr["data_rock"]["perception_altitude_m"] == (1.2, 8.0)
+    assert dr["depth"] == quick["depth"]  # the training recipe is the shipped one
+    changed = {name for name in quick if quick[name] != dr[name]}
+    assert changed == {"data_oyster", "data_rock"}  # the nets follow through their deps
+    aug = replace(PROFILES["quick_dr"], perception_augment=True, perception_depth_loss="berhu+grad")
+    PROFILES["_aug"] = aug
+    try:
+        stages = params("_aug")
+    finally:
+        del PROFILES["_aug"]
+    assert stages["depth"]["perception_depth_loss"] == "berhu+grad"
+    assert stages["seg_rock"]["perception_augment"] is True

@@ -5,13 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from uivnav.actions import CENTER_CLASS, Action, ActionTable
+from uivnav.actions import CENTER_CLASS, N_CLASSES, Action, ActionTable
 from uivnav.errors import UivnavError
 from uivnav.label.expert import Expert, ExpertConfig, ExpertController
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.controller import Controller, Observation
+from uivnav.sim.rollout import fly
 from uivnav.sim.vehicle import Pose, VehicleConfig
-from uivnav.sim.world import SiteMap, StartPose
+from uivnav.sim.world import OBSTACLE, OOI, SiteMap, StartPose
 
 CAM = CameraConfig(width=80, height=60)
 
@@ -193,3 +194,100 @@ def test_expert_flies_towards_ooi_in_the_simulator_via_the_benchmark_registry():
     assert run.metrics["collisions"] == 0 and run.termination == "budget"
     assert run.actions[0, 0] > CENTER_CLASS  # the first turn is to the left
     assert run.metrics["ooi_distance_m"] > 5.0
+
+
+# --- the confined-water teacher: it slows, stops and turns in place before a wall ---------------
+
+WALL = 10.0  # a wall's height: it reaches the surface
+
+
+def wall_at(distance, left=(-20.0, 20.0)):
+    """A wall across the way ``distance`` m ahead, from ``left[0]`` to ``left[1]`` m left."""
+    return (distance, distance + 0.4, left[0], left[1], WALL)
+
+
+def teacher(**kw):
+    return Expert(CAM, ExpertConfig(**kw))
+
+
+def slanted_wall(near, side):
+    """A wall ``near`` m ahead that recedes (45°) to the left (``side`` +1) or the right (-1)."""
+    boxes = [(near, near + 0.3, -20.0, 0.0, WALL) if side > 0 else (near, near + 0.3, 0, 20, WALL)]
+    for lat in np.arange(0.0, 10.0, 0.25):
+        lo, hi = (lat, lat + 0.25) if side > 0 else (-lat - 0.25, -lat)
+        boxes.append((near + lat, near + lat + 0.3, lo, hi, WALL))
+    return frame(boxes=boxes)
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_wall_close_ahead_stops_and_turns_in_place_to_the_freer_side(side):
+    d = teacher().decide(*slanted_wall(1.2, side), 0.0)
+    assert d.action.surge == 0.0 and d.turning == side and "in place" in d.reason
+    assert d.action.yaw_class == (N_CLASSES - 1 if side > 0 else 0)  # the hardest turn
+    assert d.clear_m[CENTER_CLASS] == pytest.approx(1.2, abs=0.15)
+
+
+def test_the_turn_goes_on_until_the_way_ahead_is_clear():
+    depth, seg = slanted_wall(2.5, 1)  # freer to the left
+    # still turning right from the last frame, 2.5 m < resume_m clear ahead: it keeps turning
+    d = teacher().decide(depth, seg, 0.0, turning=-1)
+    assert d.action == d.action.__class__(0, d.action.pitch_class, 0.0) and d.turning == -1
+    clear = frame(boxes=[wall_at(8.0)])
+    d = teacher().decide(*clear, 0.0, turning=-1)  # clear ahead: back to the objectives
+    assert d.turning is None and d.action.surge == 1.0
+
+
+def test_surge_follows_the_clearance_and_the_speed():
+    depth, seg = frame(boxes=[wall_at(1.6)])
+    at_cruise = teacher().decide(depth, seg, 0.0)  # cruise needs 2.0 m, slow 1.25 m
+    assert at_cruise.action.surge == 0.5 and at_cruise.turning is None
+    at_rest = teacher().decide(depth, seg, 0.0, speed_mps=0.0)  # from rest cruise needs 1.5 m
+    assert at_rest.action.surge == 1.0
+    far = teacher().decide(*frame(boxes=[wall_at(9.0)]), 0.0)
+    assert far.action.surge == 1.0
+    cruise_only = teacher(confined=False).decide(depth, seg, 0.0)
+    assert cruise_only.action.surge == 1.0 and cruise_only.clear_m is None
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"wall_margin_m": math.nan},
+        {"wall_margin_m": -0.1},
+        {"resume_m": math.inf},
+        {"resume_m": 0.0},
+        {"period_s": math.nan},
+        {"surge_accel_mps2": 0.0},
+        {"wall_corridor_m": -1.0},
+        {"look_ahead_m": math.inf},
+        {"danger_m": math.nan},
+        {"confined": "yes"},
+    ],
+)
+def test_bad_teacher_configs(bad):
+    with pytest.raises(UivnavError, match=next(iter(bad))):
+        ExpertConfig(**bad)
+
+
+def tiny_tank(heading_deg=0.0) -> SiteMap:
+    """A 12 m × 10 m walled tank, OOI on its floor, the start 4 m from the east wall facing it."""
+    classes = np.zeros((50, 60), np.uint8)  # 0.2 m cells
+    classes[20:30, 10:40] = OOI
+    classes[:2, :] = classes[-2:, :] = classes[:, :2] = classes[:, -2:] = OBSTACLE
+    start = StartPose(7.6, 5.0, heading_deg, 3.0)
+    return SiteMap("tiny_tank", classes, 0.2, obstacle_height_m=5.0, water_depth_m=5.0,
+                   start=start)  # fmt: skip
+
+
+def test_in_a_tiny_tank_the_teacher_stops_turns_in_place_and_never_hits_the_wall():
+    cam = CameraConfig(width=64, height=48)
+    site = tiny_tank()
+    run = fly(site, ExpertController(camera=cam), camera=cam, max_steps=40, seed=0)
+    assert run.metrics["collisions"] == 0 and run.termination == "max_steps"
+    stopped = run.surge == 0.0
+    assert stopped.any()
+    # turning in place, the yaw class flown (= the label) is the hardest turn, one way at a time
+    assert set(run.actions[stopped, 0]) <= {0, N_CLASSES - 1}
+    # the cruise-only expert flies into that wall
+    cruise = ExpertController(camera=cam, config=ExpertConfig(confined=False))
+    assert fly(site, cruise, camera=cam, max_steps=40, seed=0).metrics["collisions"] == 1

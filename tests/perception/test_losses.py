@@ -46,3 +46,34 @@ def test_soft_jaccard_perfect_and_wrong():
     target = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     assert soft_jaccard_loss(target * 40 - 20, target, 0.0).item() == pytest.approx(0.0, abs=1e-6)
     assert soft_jaccard_loss(20 - target * 40, target, 0.0).item() == pytest.approx(1.0, abs=1e-6)
+
+
+def test_gradient_matching_is_zero_up_to_scale_and_shift():
+    from uivnav.perception.losses import gradient_matching_loss
+
+    g = torch.Generator().manual_seed(0)
+    target = 1.0 + 9.0 * torch.rand(2, 1, 48, 64, generator=g)
+    assert gradient_matching_loss(target, target).item() == pytest.approx(0.0, abs=1e-5)
+    aligned = torch.stack([2.0 * target[0] + 1.0, 0.5 * target[1] - 0.2])
+    assert gradient_matching_loss(aligned, target).item() == pytest.approx(0.0, abs=1e-4)
+    mask = target < 6.0
+    noisy = torch.where(mask, 3.0 * target, torch.zeros_like(target))  # off-mask ignored
+    assert gradient_matching_loss(noisy, target, mask).item() == pytest.approx(0.0, abs=1e-4)
+    pred = (target + torch.rand(target.shape, generator=g)).requires_grad_()
+    loss = gradient_matching_loss(pred, target)
+    assert loss.item() > 0.05
+    loss.backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+    empty = torch.zeros_like(target, dtype=torch.bool)
+    assert gradient_matching_loss(pred, target, empty).item() == 0.0
+
+
+def test_depth_loss_config():
+    from uivnav.errors import UivnavError
+    from uivnav.perception.train import TrainConfig
+
+    TrainConfig(depth_loss="berhu+grad", grad_weight=0.5)
+    for bad in ({"depth_loss": "l2"}, {"grad_weight": math.nan}, {"grad_weight": -1.0},
+                {"grad_weight": math.inf}):  # fmt: skip
+        with pytest.raises(UivnavError):
+            TrainConfig(**bad)

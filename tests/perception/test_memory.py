@@ -12,6 +12,8 @@ from uivnav.perception.ir import segdepth
 from uivnav.perception.memory import DeadReckoning, MemoryConfig, SurveyMemory
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig, camera_to_world
+from uivnav.sim.vehicle import Pose, VehicleConfig, step
+from uivnav.sim.world import SiteMap
 
 CAMERA = CameraConfig(width=40, height=30)
 
@@ -27,7 +29,7 @@ def flat_depth(altitude: float, pitch: float = 0.0, camera: CameraConfig = CAMER
 
 def test_dead_reckoning_along_a_commanded_path_returns_that_path():
     table = ActionTable()
-    dr = DeadReckoning(step_m=1.0, actions=table, max_pitch_deg=30.0)
+    dr = DeadReckoning(MemoryConfig(step_m=1.0, period_s=2.0), table)
     dr.update(None)  # the first frame: no motion yet
     x = y = heading = 0.0
     for yaw_class in (3, 3, 1, 1, 0, 3, 6, 5, 3):
@@ -40,8 +42,25 @@ def test_dead_reckoning_along_a_commanded_path_returns_that_path():
         assert dr.heading == pytest.approx(heading % (2 * math.pi))
 
 
+def test_dead_reckoning_of_stops_and_turns_in_place_follows_the_vehicle_model():
+    site = SiteMap("sand", np.zeros((120, 120), np.uint8), 0.5, water_depth_m=20.0)
+    vehicle = VehicleConfig()
+    pose = Pose(30.0, 30.0, 5.0, 0.0, 0.0)
+    dr = DeadReckoning(MemoryConfig.for_vehicle(vehicle), vehicle.actions)
+    dr.update(None)
+    start = np.array([pose.x, pose.y])
+    plan = [(3, 1.0), (3, 0.0), (0, 0.0), (0, 0.0), (3, 0.5), (6, 1.0), (3, 1.0), (3, 0.0)]
+    for yaw_class, surge in plan:
+        action = Action(yaw_class, 3, surge=surge)
+        pose = step(site, pose, action, vehicle).pose
+        dr.command(action)
+        dr.update(None)
+        assert (dr.x, dr.y) == pytest.approx(tuple(np.array([pose.x, pose.y]) - start), abs=1e-9)
+        assert dr.heading == pytest.approx(pose.heading)
+
+
 def test_reported_attitude_overrides_the_commanded_heading_and_pitch():
-    dr = DeadReckoning(step_m=2.0, actions=ActionTable(), max_pitch_deg=30.0)
+    dr = DeadReckoning(MemoryConfig(step_m=2.0, period_s=4.0), ActionTable())
     dr.update(Attitude(math.pi / 2, 0.0))
     dr.command(Action(0, 3))  # commanded 15° right, but the compass says north
     dr.update(Attitude(math.pi / 2, math.radians(60.0)))  # nose up 60°: half the run is climb
@@ -127,12 +146,23 @@ def test_without_a_frontier_the_policy_keeps_the_helm():
     assert memory.search(Action(1, 3)) == Action(1, 3) and memory.searching == 0
 
 
-def test_with_no_reef_frontier_the_search_grows_the_imaged_area():
-    memory = SurveyMemory(camera=CAMERA)
-    sand = np.zeros((30, 40), np.uint8)
-    memory.observe(flat_depth(3.0), sand, Attitude(0.0))  # sand imaged ahead (east)
-    turn = memory.search(HOLD)
-    assert memory.searching == 1 and turn.pitch_class == 3  # steered toward the imaged edge
+def test_with_no_reef_in_sight_the_search_flies_an_expanding_spiral_about_the_start():
+    spacing = 8.0
+    memory = SurveyMemory(MemoryConfig(spiral_spacing_m=spacing), camera=CAMERA)
+    sand, depth = np.zeros((30, 40), np.uint8), flat_depth(3.0)
+    radius, bearing = [], []
+    for _ in range(300):  # dead-reckoned on the commanded heading: the memory flies itself
+        memory.observe(depth, sand)
+        action = memory.search(HOLD)
+        memory.command(action)
+        radius.append(math.hypot(memory.dr.x, memory.dr.y))
+        bearing.append(math.atan2(memory.dr.y, memory.dr.x))
+    assert memory.searching >= 290
+    turns = np.unwrap(bearing[5:])
+    laps = abs(turns[-1] - turns[0]) / (2 * math.pi)
+    assert laps > 2.5  # it winds about the start, never off in one direction
+    per_lap = (radius[-1] - radius[60]) / (abs(turns[-1] - turns[55]) / (2 * math.pi))
+    assert 0.6 * spacing < per_lap < 1.5 * spacing  # rings about a swath apart
 
 
 def test_the_search_never_heads_at_a_remembered_obstacle():
@@ -148,6 +178,45 @@ def test_the_search_never_heads_at_a_remembered_obstacle():
     memory._obst[:] = False
     memory._obst[memory._obst.shape[0] // 2 + 4, memory._obst.shape[1] // 2] = True  # 2 m north
     assert memory.search(HOLD).yaw_class < 6  # the hardest left would pass it: a gentler one
+
+
+def test_a_search_that_stalls_beside_an_obstacle_takes_the_helm_back():
+    memory = SurveyMemory(MemoryConfig(stall_periods=3), camera=CAMERA)
+    depth, sand = flat_depth(3.0), np.zeros((30, 40), np.uint8)
+    memory.observe(depth, np.ones_like(sand), Attitude(math.pi / 2))  # a reef to the north
+    wall = depth.copy()
+    wall[:12, 26:30] = 6.0  # a pillar ahead (east), a little to the right
+    stop = Action(3, 3, surge=0.0)
+    decisions = []
+    for _ in range(8):  # stopped, facing the pillar: nothing new is imaged after the coast
+        memory.command(stop)
+        memory.observe(wall, sand, Attitude(0.0))
+        assert memory.obstacle_near
+        decisions.append(memory.search(stop) == stop)
+    assert decisions[0] and not decisions[-1]  # the policy's helm, then the search's
+    assert decisions.index(False) >= 3
+
+
+def test_a_stalled_search_forgives_obstacles_remembered_where_it_has_flown():
+    memory = SurveyMemory(MemoryConfig(stall_periods=3), camera=CAMERA)
+    depth, sand = flat_depth(3.0), np.zeros((30, 40), np.uint8)
+    memory.observe(depth, np.ones_like(sand), Attitude(math.pi / 2))  # a reef to the north
+    for _ in range(4):  # fly east 4 m
+        memory.command(HOLD)
+        memory.observe(depth, sand, Attitude(0.0))
+    n = memory._obst.shape[0] // 2
+    memory._obst[n - 3 : n + 4, n + 4 : n + 13] = True  # spurious returns all about the vehicle
+    memory._obst[n + 12, n + 17] = True  # and one real obstacle 6 m north, 4 m ahead
+    stop = Action(3, 3, surge=0.0)
+    memory.command(stop)
+    memory.observe(depth, sand, Attitude(0.0))
+    assert memory.search(stop) == stop  # boxed in: the policy keeps the helm
+    for _ in range(4):  # nothing new imaged while stopped: stalled
+        memory.command(stop)
+        memory.observe(depth, sand, Attitude(0.0))
+    assert memory.search(stop).yaw_class != 3
+    obst = memory._obst & ~memory._flown
+    assert obst[n + 12, n + 17] and not obst[n - 3 : n + 4, n + 4 : n + 13].any()
 
 
 def test_what_stands_out_of_the_seabed_is_an_obstacle_even_unsegmented():

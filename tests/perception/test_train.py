@@ -97,3 +97,14 @@ def test_bad_train_config():
         TrainConfig(task="pose")
     with pytest.raises(UivnavError, match="lr_decay"):
         TrainConfig(lr_decay="linear")
+
+
+def test_tiny_training_with_the_gradient_matching_loss(tmp_path, synthetic):
+    data, val = synthetic(16, "depth"), synthetic(8, "depth", seed=1)
+    net = preset("tiny", "depth", input_size=(24, 32))
+    res = fit(_cfg(tmp_path, "depth", epochs=2, depth_loss="berhu+grad"), net, data, val)
+    assert len(res.history) == 2 and all(
+        torch.isfinite(torch.tensor(h["train_loss"])) for h in res.history
+    )
+    _, info = load_checkpoint(res.checkpoint, kind="depth")
+    assert info.train["loss"] == "berhu+grad"

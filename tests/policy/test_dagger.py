@@ -1,4 +1,5 @@
 import json
+from dataclasses import replace
 
 import pandas as pd
 import pytest
@@ -69,3 +70,123 @@ def test_bad_dagger_configs(tmp_path):
         DaggerConfig(dataset=str(tmp_path), depth_model="d.onnx")
     with pytest.raises(UivnavError, match="tanks"):
         DaggerConfig(dataset=str(tmp_path), tanks=-1)
+
+
+# --- DAgger with the seen IR and the confined-water teacher --------------------------------------
+
+
+def _circling_collection(monkeypatch_probs=True, steps=40):
+    """A DAgger collection flight over a seabed of OOI: the shipped policy on ground-truth IR
+    with the survey memory, its yaw forced to the hardest left turn (a circle of 24 periods), so
+    the second lap images the first lap's seabed again."""
+    import numpy as np
+
+    from uivnav.policy.controllers import NavigatorController, survey_memory
+    from uivnav.policy.dagger import _Labelling
+    from uivnav.policy.navigator import MODELS_DIR
+    from uivnav.sim.camera import CameraConfig
+    from uivnav.sim.rollout import fly
+    from uivnav.sim.scenarios import Canvas
+    from uivnav.sim.vehicle import VehicleConfig
+    from uivnav.sim.world import StartPose
+
+    c = Canvas(40.0, 40.0, 0.25)
+    c.ooi = c.rect(0.0, 0.0, 40.0, 40.0)
+    site = c.site("ooi_floor", "oyster", StartPose(20.0, 14.0, 0.0, 4.0))
+    camera, vehicle = CameraConfig(), VehicleConfig()  # the policy's input size
+    nav = NavigatorController.ground_truth_ir(MODELS_DIR / "policy.onnx")
+    nav.navigator.memory = survey_memory(camera, vehicle)
+    left = np.eye(7)[[6]], np.eye(7)[[3]]
+    nav.navigator.policy.probs = lambda ir: left  # always 15° left, level
+    nav.navigator.memory.config = replace(nav.navigator.memory.config, min_new_ooi_px=0)
+    labelling = _Labelling(nav, camera, memory=True)
+    run = fly(site, labelling, camera=camera, vehicle=vehicle, seed=0, record_frames=True,
+              max_steps=steps)  # fmt: skip
+    return site, camera, vehicle, run, labelling
+
+
+def _grey_ooi(ir, seg):
+    """OOI pixels drawn grey (r = g = b): the seen ones (the colormap has no grey)."""
+    grey = (ir[..., 0] == ir[..., 1]) & (ir[..., 1] == ir[..., 2])
+    return int((grey & (seg == 1)).sum())
+
+
+def test_collected_frames_carry_seen_pixels_on_the_second_pass_and_train_as_flown(tmp_path):
+    import numpy as np
+
+    from uivnav.io.frames import read_frames
+    from uivnav.policy.dagger import append_run
+    from uivnav.policy.data import frame_ir
+    from uivnav.policy.model import IRSpec
+    from uivnav.sim.optics import random_water
+
+    site, camera, vehicle, run, labelling = _circling_collection()
+    assert run.termination == "max_steps" and len(labelling.irs) == len(run.frames) == 40
+    seen = [_grey_ooi(ir, f.seg) for ir, f in zip(labelling.irs, run.frames, strict=True)]
+    assert sum(seen[:10]) == 0  # a first pass greys out nothing
+    assert max(seen[26:]) > 100  # the second lap sees the first lap's seabed as seen
+    assert labelling.teacher._memory.imaged_cells > 0  # the expert labels by new OOI too
+    # stored as flown: the training IR of each frame is the pixels the policy saw
+    water = random_water(np.random.default_rng(0))
+    added = append_run(
+        tmp_path, run, site, 0, water, camera, vehicle, labelling.labels, labelling.irs
+    )
+    ids = list(read_frames(tmp_path)["frame_id"].astype(str))
+    assert added == len(ids) == 40
+    spec = IRSpec()
+    for j in (0, 30):
+        np.testing.assert_array_equal(frame_ir(tmp_path, ids[j], spec), labelling.irs[j])
+    labels = label_table(tmp_path)
+    assert list(labels["yaw_class"]) == [a.yaw_class for a in labelling.labels]
+
+
+def test_the_training_ir_without_a_memory_is_the_navigators(tmp_path):
+    """A frame stored without ir/ trains on Algorithm 1 of its depth and seg: the IR the
+    Navigator draws for it (up to the millimetre depth PNG's rounding)."""
+
+    from uivnav.io.layout import frame_path, make_folders, write_frame
+    from uivnav.policy.data import frame_ir
+
+    site, camera, vehicle, run, labelling = _circling_collection(steps=3)
+    frame = run.frames[0]
+    write_frame(make_folders(tmp_path), 0, frame.rgb, frame.depth, frame.seg)
+    assert not frame_path(tmp_path, "ir", "0").exists()
+    nav = labelling.nav.navigator
+    ir = frame_ir(tmp_path, "0", nav.ir_spec)
+    assert (ir == labelling.irs[0]).all(axis=-1).mean() > 0.99
+
+
+def test_the_same_seed_collects_the_same_dagger_data(tmp_path):
+    import numpy as np
+
+    from uivnav.policy.dagger import _flight
+    from uivnav.policy.navigator import MODELS_DIR
+
+    cfg = DaggerConfig(dataset=str(tmp_path), profile="tiny", steps=5, tanks=1, progress=False)
+    for site in (0, 1):  # a reef, then a tank
+        job = (cfg, MODELS_DIR / "policy.onnx", COLLECT_STREAM, 0, site, False)
+        a, b = _flight(job), _flight(job)
+        assert a[0].metrics == b[0].metrics and (a[0].poses == b[0].poses).all()
+        assert a[6] == b[6] and len(a[6]) == len(a[0].frames) > 0  # the expert's labels
+        assert len(a[7]) == len(a[0].frames)  # the flown (seen) IR, stored with the memory on
+        assert all(np.array_equal(x, y) for x, y in zip(a[7], b[7], strict=True))
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"memory": "yes"},
+        {"shield": 1},
+        {"sonar": None},
+        {"site_size_m": (float("nan"), 10.0)},
+        {"site_size_m": (12.0, float("inf"))},
+        {"site_size_m": (12.0,)},
+        {"rounds": 1.5},
+        {"tanks": True},
+        {"steps": float("nan")},
+        {"sites": 0},
+    ],
+)
+def test_bad_dagger_values_are_rejected(tmp_path, bad):
+    with pytest.raises(UivnavError, match=next(iter(bad))):
+        DaggerConfig(dataset=str(tmp_path), **bad)

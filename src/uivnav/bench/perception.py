@@ -22,14 +22,14 @@ class PerceptionBench:
     """Time depth + seg and the IR on random 8-bit frames, after a warm-up."""
 
     depth_model: str | None = None  # None (with seg_model None): random-init nets of ``preset``
-    seg_model: str | None = None
-    preset: str = "quick"
-    width: int = 160
-    height: int = 120
-    frames: int = 200
-    warmup: int = 20
-    threads: int = 2
-    seed: int = 0
+    seg_model: str | None = None  # segmentation net (.pt/.onnx); None: random-init nets of preset
+    preset: str = "quick"  # size of the random-init nets
+    width: int = 160  # frame width, px
+    height: int = 120  # frame height, px
+    frames: int = 200  # timed frames
+    warmup: int = 20  # untimed frames first
+    threads: int = 2  # ONNX Runtime intra-op threads
+    seed: int = 0  # frame and initialisation seed
     torch_baseline: bool = True  # also time eager torch (our nets only, when torch is installed)
 
     def __post_init__(self) -> None:

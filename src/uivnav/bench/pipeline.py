@@ -33,16 +33,18 @@ class PipelineBench:
     the median CPU time of this process per frame (all its threads).
     """
 
+    # default, small_cnn, mobilenet_v3_small, resnet18, resnet50
     backbones: tuple[str, ...] = ("default", "resnet50")
-    frames: int = 200
-    warmup: int = 20
-    threads: int = 1
-    width: int = 160
-    height: int = 120
+    frames: int = 200  # timed frames
+    warmup: int = 20  # untimed frames first
+    threads: int = 1  # ONNX Runtime threads per model
+    width: int = 160  # frame width, px
+    height: int = 120  # frame height, px
+    # size of the random-init perception nets (without shipped models)
     perception_preset: str = "quick"
-    seed: int = 0
-    models_dir: str = str(MODELS_DIR)
-    progress: bool = True
+    seed: int = 0  # frame and initialisation seed
+    models_dir: str = str(MODELS_DIR)  # the shipped models
+    progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
         bad = [b for b in self.backbones if b not in ("default", *BACKBONES)]

@@ -19,11 +19,11 @@ from uivnav.sim.vehicle import Pose
 class RenderBench:
     """A fixed flight over ``scenario`` at the camera size, with sensor noise."""
 
-    frames: int = 300
-    warmup: int = 20
-    width: int = 160
-    height: int = 120
-    scenario: str = "grid_world"
+    frames: int = 300  # timed frames
+    warmup: int = 20  # untimed frames first
+    width: int = 160  # frame width, px
+    height: int = 120  # frame height, px
+    scenario: str = "grid_world"  # the site flown
 
     def __post_init__(self) -> None:
         if not 10 <= self.frames <= 100000 or self.warmup < 0:

@@ -597,7 +597,7 @@ def make_navigator(name: str, period_s: float = 2.0):
         from uivnav.perception.memory import CRUISE_MPS, MemoryConfig, SurveyMemory
         from uivnav.policy.shield import Shield
 
-        memory = SurveyMemory(MemoryConfig(step_m=CRUISE_MPS * period_s))
+        memory = SurveyMemory(MemoryConfig(step_m=CRUISE_MPS * period_s, period_s=period_s))
         return Navigator.default(memory=memory, shield=Shield())  # + the safety layer
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 

@@ -174,6 +174,8 @@ class MavlinkConfig:
     ``rc_tolerance_us`` / ``rc_settle_s`` / ``rc_grace_s``: how far RC_CHANNELS may read from
     our override, how long an override we sent still counts as ours, and how long a foreign
     value must persist before :attr:`VehicleStatus.foreign_rc` reports another ground station.
+    ``attitude_max_age_s``: an ATTITUDE older than this is reported as none (a stalled stream
+    must not freeze the memory's heading; ArduSub streams it at ~10 Hz).
     """
 
     connection: str = "udpin:0.0.0.0:14550"
@@ -186,10 +188,12 @@ class MavlinkConfig:
     rc_tolerance_us: int = 10
     rc_settle_s: float = 0.6
     rc_grace_s: float = 0.5
+    attitude_max_age_s: float = 1.0
 
     def __post_init__(self) -> None:
         parse_link(self.connection)
         for name in (
+            "attitude_max_age_s",
             "connect_timeout_s",
             "command_timeout_s",
             "gcs_heartbeat_hz",
@@ -229,6 +233,7 @@ class MavlinkVehicle(VehicleInterface):
         self._mode = ""
         self._custom_mode: int | None = None
         self._attitude: tuple[float, float, float] | None = None
+        self._attitude_at = -math.inf  # monotonic time of the last ATTITUDE
         self._position: tuple[float, float, float] | None = None
         self._message = ""
         self._acks: dict[int, int] = {}
@@ -327,12 +332,13 @@ class MavlinkVehicle(VehicleInterface):
         with self._lock:
             now = time.monotonic()
             age = math.inf if self._last_hb is None else now - self._last_hb
+            fresh = now - self._attitude_at <= self.config.attitude_max_age_s
             return VehicleStatus(
                 connected=self._conn is not None,
                 heartbeat_age_s=age,
                 armed=self._armed,
                 mode=self._mode,
-                attitude=self._attitude,
+                attitude=self._attitude if fresh else None,
                 position=self._position,
                 message=self._message,
                 foreign_rc=self._foreign_rc(now),
@@ -427,6 +433,7 @@ class MavlinkVehicle(VehicleInterface):
             self._mode = mavutil.mode_string_v10(msg)
         elif kind == "ATTITUDE":
             self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+            self._attitude_at = time.monotonic()
         elif kind == "LOCAL_POSITION_NED":
             self._position = (float(msg.x), float(msg.y), float(msg.z))
         elif kind == "RC_CHANNELS":

@@ -32,15 +32,15 @@ DOFS = ("pitch", "yaw", "surge", "heave")
 class PwmConfig:
     """Gains k_η (µs per unit of ν), α, the constant surge/heave commands and the clamp."""
 
-    alpha: float = 1.0
-    gain_pitch: float = 100.0
-    gain_yaw: float = 100.0
-    gain_surge: float = 100.0
-    gain_heave: float = 100.0
-    surge_command: float = 1.0
-    heave_command: float = 0.0
-    pwm_min: int = PWM_HARD_MIN
-    pwm_max: int = PWM_HARD_MAX
+    alpha: float = 1.0  # ν = c·α
+    gain_pitch: float = 100.0  # µs per unit ν, pitch
+    gain_yaw: float = 100.0  # µs per unit ν, yaw
+    gain_surge: float = 100.0  # µs per unit ν, surge
+    gain_heave: float = 100.0  # µs per unit ν, heave
+    surge_command: float = 1.0  # constant forward command c
+    heave_command: float = 0.0  # constant heave command c (0: none)
+    pwm_min: int = PWM_HARD_MIN  # PWM clamp, lowest µs
+    pwm_max: int = PWM_HARD_MAX  # PWM clamp, highest µs
 
     def __post_init__(self) -> None:
         for name in ("alpha", "surge_command", "heave_command") + tuple(f"gain_{d}" for d in DOFS):

@@ -120,7 +120,7 @@ class RosPublisher:
 class Ros2Config:
     """What ``uivnav ros2`` needs; ROS parameters of the same names override it at start."""
 
-    image_topic: str = "/camera/image_raw"
+    image_topic: str = "/camera/image_raw"  # sensor_msgs/Image topic of the camera
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(mode=None))
     ros_args: tuple[str, ...] = ()
     sonar: str | None = None  # the forward Ping sonar for the safety layer (uivnav.deploy.ping)

@@ -140,12 +140,12 @@ class BatteryConfig:
     with the charge used and with ``resistance_ohm`` × current; the current is ``idle_a`` plus,
     per thruster, ``thruster_max_a`` × |output|^1.5 (output −1..1 of its 1100–1900 µs range)."""
 
-    capacity_mah: float = 18000.0
-    full_v: float = 16.8
-    empty_v: float = 13.6
-    resistance_ohm: float = 0.03
-    idle_a: float = 1.0
-    thruster_max_a: float = 15.0
+    capacity_mah: float = 18000.0  # pack capacity, mAh
+    full_v: float = 16.8  # voltage when full, V
+    empty_v: float = 13.6  # voltage when empty, V
+    resistance_ohm: float = 0.03  # internal resistance, Ω
+    idle_a: float = 1.0  # current with the thrusters idle, A
+    thruster_max_a: float = 15.0  # current of one thruster at full output, A
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -163,24 +163,25 @@ class BatteryConfig:
 class SimVehicleConfig:
     """The emulator's link, clocks and the simulated vehicle / camera (defaults run)."""
 
+    # MAVLink endpoint: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT
     connection: str = "udpout:127.0.0.1:14550"
-    frame_host: str = "127.0.0.1"
-    frame_port: int = 8090
-    time_scale: float = 1.0
-    physics_hz: float = 50.0
-    camera_fps: float = 5.0
+    frame_host: str = "127.0.0.1"  # address the HTTP camera listens on
+    frame_port: int = 8090  # HTTP camera port (0: any free)
+    time_scale: float = 1.0  # sim seconds per wall second
+    physics_hz: float = 50.0  # physics steps per sim second
+    camera_fps: float = 5.0  # camera frames per sim second
     rates: StreamRates = field(default_factory=StreamRates)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
-    pilot_timeout_s: float = 3.0
-    gcs_sysid: int = 255
-    specific_gravity: float = 1.024
+    pilot_timeout_s: float = 3.0  # no RC override for this long → neutral, s
+    gcs_sysid: int = 255  # MAVLink system id of the ground station it obeys
+    specific_gravity: float = 1.024  # water specific gravity (1.024: sea water)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     pwm: PwmConfig = field(default_factory=PwmConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
-    water: str = "coastal_1C"
-    seed: int = 0
-    origin_lat_deg: float = 0.0
-    origin_lon_deg: float = 0.0
+    water: str = "coastal_1C"  # water type preset
+    seed: int = 0  # scene and sensor-noise seed
+    origin_lat_deg: float = 0.0  # GPS latitude of the site origin, deg
+    origin_lon_deg: float = 0.0  # GPS longitude of the site origin, deg
     sonar: str | None = None  # udpin:HOST:PORT: serve the simulated forward sonar (Ping protocol)
 
     def __post_init__(self) -> None:
@@ -905,10 +906,10 @@ def _handler(sim: SimVehicle):
 class SimServeConfig:
     """``uivnav sim-vehicle``: a scenario name or site YAML, how long, where the log goes."""
 
-    site: str = "grid_world"
+    site: str = "grid_world"  # scenario name or site-map YAML file
     sim: SimVehicleConfig = field(default_factory=SimVehicleConfig)
-    duration_s: float | None = None
-    trajectory: str | None = None
+    duration_s: float | None = None  # stop after this many wall seconds (default: at Ctrl-C)
+    trajectory: str | None = None  # write the trajectory and metrics here (.json)
 
     def __post_init__(self) -> None:
         if self.duration_s is not None and not self.duration_s > 0:

@@ -233,22 +233,28 @@ class BenchmarkConfig:
     to validate and tune on, where the benchmark scenarios must not be; ``tanks`` likewise adds
     generated walled test tanks (``tank_000``…, seeds from :data:`TANK_SEED`)."""
 
+    # benchmark scenarios (default: all six unless --world, --generated or --tanks)
     scenarios: tuple[str, ...] | list[str] | None = None
-    worlds: tuple[str, ...] | list[str] | None = None
+    worlds: tuple[str, ...] | list[str] | None = None  # site-map YAML files
+    # add N generated oyster validation sites (never training data: tune on these)
     generated: int = 0
-    tanks: int = 0
-    methods: tuple[str, ...] | list[str] | None = None
-    seeds: int = 5
-    budget_m: float | None = None
-    out: str = "runs/benchmark"
-    workers: int = 2
+    tanks: int = 0  # add N generated walled test tanks (validation sites, like --generated)
+    # index of the first generated site and tank (12: tune on generated_012… and report on the
+    # first twelve, so what is reported was not tuned on)
+    first_site: int = 0
+    methods: tuple[str, ...] | list[str] | None = None  # methods to fly (default: all available)
+    seeds: int = 5  # seeds per site and method
+    budget_m: float | None = None  # distance budget, m (default: 2 × each site's diagonal)
+    out: str = "runs/benchmark"  # output folder (replaced when done)
+    workers: int = 2  # worker processes
+    # trained models of the learned methods (default: the shipped ones)
     models_dir: str | None = None
-    camera_size: tuple[int, int] = (160, 120)
-    usable_range_m: float = 10.0
-    water: str | None = None
+    camera_size: tuple[int, int] = (160, 120)  # camera image size W H, px
+    usable_range_m: float = 10.0  # OOI counts as imaged when seen closer than this, m
+    water: str | None = None  # water type of every site, e.g. coastal_7C (default: coastal_1C)
     sonar: bool = False  # mount the forward sonar (uivnav.sim.sonar) on every vehicle
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
-    progress: bool = True
+    progress: bool = True  # progress bar on stderr
     command: str | None = None
     ray: RayConfig | None = None  # run each (site, method, seed) as a Ray task there
 
@@ -256,7 +262,7 @@ class BenchmarkConfig:
         for name in ("scenarios", "worlds", "methods"):
             value = getattr(self, name)
             object.__setattr__(self, name, tuple(value) if value else ())
-        for name in ("generated", "tanks"):
+        for name in ("generated", "tanks", "first_site"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1000:
                 raise UivnavError(f"{name} must be an integer in 0..1000, got {value!r}")
@@ -291,6 +297,8 @@ class BenchmarkConfig:
             parts += ["--generated", str(self.generated)]
         if self.tanks:
             parts += ["--tanks", str(self.tanks)]
+        if self.first_site:
+            parts += ["--first-site", str(self.first_site)]
         if self.methods:
             parts += ["--methods", ",".join(self.methods)]
         parts += ["--seeds", str(self.seeds)]
@@ -334,11 +342,11 @@ def _resolve_sites(cfg: BenchmarkConfig) -> list[tuple[SiteMap, bool]]:
     for path in cfg.worlds:
         site = load_site(path)
         sites.append((site, site.ooi == "oyster"))
-    for k in range(cfg.generated):
+    for k in range(cfg.first_site, cfg.first_site + cfg.generated):
         size = GENERATED_SIZES_M[k % len(GENERATED_SIZES_M)]
         rng = np.random.default_rng(GENERATED_SEED + k)
         sites.append((generate_site(rng, size_m=size, name=f"generated_{k:03d}"), True))
-    for k in range(cfg.tanks):
+    for k in range(cfg.first_site, cfg.first_site + cfg.tanks):
         tank = generate_tank(np.random.default_rng(TANK_SEED + k), name=f"tank_{k:03d}")
         sites.append((tank, False))  # not in the reef headline, as the pool is not
     seen: set[str] = set()

@@ -12,7 +12,8 @@ Stages, in the data flow's order (each in its own folder under ``--out``):
    loop) and the expert labels them from the simulator's ground truth.
 5. ``bc`` — behaviour cloning of the policy on that IR.
 6. ``dagger`` — DAgger rounds: the policy flies generated sites (and tanks) with the trained
-   nets, the expert labels what it saw, the policy is retrained.
+   nets, the survey memory and the safety layer (as ``uivnav`` flies; the recorded IR is the
+   seen IR), the confined-water expert labels what it saw by new OOI, the policy is retrained.
 7. ``models`` — the ONNX models and ``manifest.json`` (the layout shipped in ``uivnav/models``).
 8. ``benchmark`` — every method on every scenario, with those models.
 
@@ -51,6 +52,13 @@ class Profile:
     rock_sites: int = 24
     perception_preset: str = "quick"
     perception_epochs: int = 12
+    # the perception recipe: the shipped nets' by default; ``quick_dr`` is issue #23's
+    # (domain-randomized data, lower altitudes too); --augment and the gradient-matching depth
+    # loss are fields here too (docs/perception/README.md has what each measured)
+    perception_randomize: bool = False
+    perception_altitude_m: tuple[float, float] = (2.0, 8.0)
+    perception_augment: bool = False
+    perception_depth_loss: str = "berhu"
     policy_sites: int = 60
     policy_tanks: int = 12  # walled test tanks in the policy data with --tanks, besides the reefs
     policy_frames: int = 80  # per site
@@ -61,6 +69,7 @@ class Profile:
     dagger_sites: int = 8
     dagger_tanks: int = 2  # per round with --tanks, besides the reef sites
     dagger_epochs: int = 4
+    dagger_sonar: bool = False  # DAgger flights mount the forward sonar for the safety layer
     benchmark_seeds: int = 3
     benchmark_scenarios: tuple[str, ...] = ()  # () = all six
     benchmark_budget_m: float | None = None  # None = the per-site defaults
@@ -90,6 +99,10 @@ PROFILES = {
         benchmark_budget_m=12.0,
     ),  # fmt: skip
     "quick": Profile(),
+    "quick_dr": Profile(  # issue #23's best measured recipe: DR data, no aug, plain berHu
+        perception_randomize=True,
+        perception_altitude_m=(1.2, 8.0),
+    ),
     "paper": Profile(
         perception_sites=40,
         perception_frames=50,
@@ -113,7 +126,8 @@ PROFILES = {
 
 @dataclass
 class ReproduceConfig:
-    """``uivnav reproduce --profile tiny|quick|paper --out DIR [--device cpu|cuda] [--ship]``."""
+    """``uivnav reproduce --profile tiny|quick|quick_dr|paper --out DIR [--device cpu|cuda]
+    [--ship]``."""
 
     out: str = "runs/reproduce"
     profile: str = "quick"
@@ -184,7 +198,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         def run(folder: Path) -> dict:
             make_dataset(DatasetConfig(
                 out=str(folder), sites=sites, frames=frames, ooi=ooi, seed=seed,
-                progress=cfg.progress, ray=cfg.ray, **size,
+                progress=cfg.progress, ray=cfg.ray, randomize=p.perception_randomize,
+                altitude_m=p.perception_altitude_m, **size,
             ))  # fmt: skip
             return {"frames": sites * frames, "sites": sites}
 
@@ -196,7 +211,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
                 task=task, data=str(root / data), out=str(folder), preset=p.perception_preset,
                 epochs=p.perception_epochs, ooi=ooi, seed=cfg.seed, device=cfg.device,
                 threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
-                progress=cfg.progress, command=cfg.command,
+                progress=cfg.progress, command=cfg.command, augment=p.perception_augment,
+                depth_loss=p.perception_depth_loss,
             ))  # fmt: skip
             print(result.report())
             return {"onnx": str(Path(result.onnx).resolve()), "metrics": result.metrics}
@@ -241,7 +257,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         result = run_dagger(DaggerConfig(
             dataset=str(data), out=str(folder / "runs"), rounds=p.dagger_rounds,
             profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites, tanks=dagger_tanks,
-            epochs=p.dagger_epochs, controller="nets", depth_model=str(_onnx(root, "depth")),
+            epochs=p.dagger_epochs, sonar=p.dagger_sonar, controller="nets",
+            depth_model=str(_onnx(root, "depth")),
             seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
                    "bf16": cfg.bf16 and cfg.device == "cpu"},
@@ -265,13 +282,22 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         return {"summary": str(folder / "results" / "summary.json"), "headline": summary}
 
     sized = asdict(p)
+    recipe = asdict(Profile())  # the recipe's fields enter a stamp only when not the default,
+    # so the stamps of runs made before they existed still match
+
+    def changed(*keys: str) -> dict:
+        return {k: sized[k] for k in keys if sized[k] != recipe[k]}
+
     perc = {k: sized[k] for k in ("width", "height", "perception_preset", "perception_epochs")}
+    perc.update(changed("perception_augment", "perception_depth_loss"))
+    drawn = changed("perception_randomize", "perception_altitude_m")
     return [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
                                      cfg.seed + 1000), {**size, "sites": p.perception_sites,
-                                     "frames": p.perception_frames, "seed": cfg.seed}),
+                                     "frames": p.perception_frames, "seed": cfg.seed, **drawn}),
         Stage("data_rock", dataset("rock", p.rock_sites, p.perception_frames, cfg.seed + 2000),
-              {**size, "sites": p.rock_sites, "frames": p.perception_frames, "seed": cfg.seed}),
+              {**size, "sites": p.rock_sites, "frames": p.perception_frames, "seed": cfg.seed,
+               **drawn}),
         Stage("depth", perception("depth", "data_oyster", None), perc, ("data_oyster",)),
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
@@ -282,7 +308,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
-              "dagger_sites", "dagger_epochs")}, "tanks": dagger_tanks}, ("bc",)),
+              "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
+              "memory": True, "shield": True}, ("bc",)),
         Stage("models", models, {}, ("depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
               "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),

@@ -30,16 +30,16 @@ PANEL_HEIGHT = 240
 class SurveyConfig:
     """One survey: ``scenario`` or ``world`` (a site-map YAML), a controller name, outputs."""
 
-    scenario: str | None = "e_shape"
-    world: str | None = None
-    controller: str = "random"
-    out: str = "runs/survey"
-    seed: int = 0
-    budget_m: float | None = None
-    video: str | None = None
-    fps: int = 8
-    models_dir: str | None = None
-    progress: bool = True
+    scenario: str | None = "e_shape"  # a benchmark scenario
+    world: str | None = None  # a site-map YAML file (instead of a scenario)
+    controller: str = "random"  # a benchmark method: uivnav, uivnav-gt-ir, expert, bcd, bb, random
+    out: str = "runs/survey"  # output folder
+    seed: int = 0  # scene, noise and controller seed
+    budget_m: float | None = None  # distance budget, m (default: 2 × the site's diagonal)
+    video: str | None = None  # also write an animation (.gif or .mp4)
+    fps: int = 8  # animation frames per second
+    models_dir: str | None = None  # models folder (default: the shipped ones)
+    progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
         if self.video is not None and Path(self.video).suffix.lower() not in VIDEO_SUFFIXES:

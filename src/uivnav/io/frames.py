@@ -43,6 +43,7 @@ COLUMNS = [
 INT_COLUMNS = ("site_index", "site_seed", "seed")
 SIZE_COLUMNS = ("width", "height")  # positive integers (pixels)
 FLOAT_COLUMNS = (*POSE_COLUMNS, *WATER_COLUMNS[1:], "max_range_m")  # finite; may be empty
+DR_PREFIX = "dr_"  # optional domain-randomization parameters (finite numbers), after COLUMNS
 MAX_SIZE_PX = 65535
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -144,6 +145,9 @@ def _typed(path: Path, df, integer_ids: bool):
     for col in FLOAT_COLUMNS:
         if col in df.columns:
             df[col] = _floats(path, col, df[col], positive=col == "max_range_m")
+    for col in df.columns:
+        if col.startswith(DR_PREFIX):
+            df[col] = _floats(path, col, df[col])
     return df
 
 
@@ -169,7 +173,11 @@ def append_frames(root: str | Path, rows: Sequence[dict]) -> None:
     import pandas as pd
 
     def cells(first: bytes) -> tuple[list[str], list[list[str]]]:
-        header = first.decode("utf-8", "replace").split(",") if first else list(COLUMNS)
+        if first:
+            header = first.decode("utf-8", "replace").split(",")
+        else:  # a new file: COLUMNS, then the rows' own dr_* columns in first-seen order
+            extra = [k for r in rows for k in r if k.startswith(DR_PREFIX)]
+            header = list(COLUMNS) + list(dict.fromkeys(extra))
         if "frame_id" not in header:
             raise UivnavError(f"{path} has no frame_id column; use a new dataset folder")
         out = [[_csv_value(r.get(c)) for c in header] for r in rows]

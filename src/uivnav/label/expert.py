@@ -38,10 +38,25 @@ fraction (0.53 vs 0.43). One fixed direction keeps the labels of similar empty f
 consistent; it also means the labels are not mirror-symmetric, so policies trained on them use
 no flip augmentation (``uivnav.policy.train.TrainConfig.flip``).
 
+**Confined water** (``confined``, on by default; docs/safety.md). The paths above are judged
+at cruise, and a vehicle that cannot stop meets a wall it cannot turn away from in time. The
+vehicle can slow, stop and yaw in place (``Action.surge``), so the expert, which reads the
+ground-truth depth, also measures the *clearance* along the bearing each yaw class turns to
+(the motion of a period follows the turn): the distance to the nearest obstacle point in the
+vehicle's height band inside a corridor ``±wall_corridor_m`` wide. A surge ``s`` is allowed
+along a bearing when the period's run from the current speed ``u₀`` towards ``s`` plus the
+braking distance after it plus ``wall_margin_m`` fit in the clearance (the safety layer's rule,
+from the vehicle's surge profile). The chosen class flies at the fastest allowed surge (cruise,
+slow); when not even slow fits it **stops and turns in place**: surge 0, the hardest yaw class
+towards the freer side (the mean free range of thin rays on the bearings the camera sees on
+each side, 5°–40°; a tie goes the search direction), and it keeps turning that way until the
+clearance straight ahead is ``resume_m``, then hands back to the objectives above.
+The yaw class it labels is the turn it takes. ``confined=False`` is the cruise-only expert.
+
 **Pitch** holds the survey altitude: the target pitch is ``atan((target − altitude) /
 (climb_steps · step_m))`` clipped to ±``max_pitch_deg``, +``max_pitch_deg`` when every path is
 blocked, level when the altitude is unknown; the pitch class is the change from the current
-pitch to it, to the nearest class.
+pitch to it, to the nearest class. Turning in place it holds the altitude (no climb).
 """
 
 from __future__ import annotations
@@ -54,12 +69,17 @@ import numpy as np
 from uivnav.actions import CENTER_CLASS, N_CLASSES, Action, ActionTable
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig
+from uivnav.sim.vehicle import surge_profile
 from uivnav.sim.world import OBSTACLE, OOI
 
 SEARCH_MODES = ("straight", "left", "right")
 MIN_GROUND_POINTS = 30
 SAMPLE_M = 0.25  # spacing of the points along a candidate path checked against obstacles
 BLOCK_TIE_M = 0.5  # blocking distances this close count as a tie
+SURGES = (1.0, 0.5)  # cruise, slow: what the teacher flies before it stops
+SIDE_BEARINGS_DEG = np.arange(5.0, 40.1, 5.0)  # bearings either side that choose a turn's side
+SIDE_TIE_M = 0.25  # mean free ranges this close: no side is freer
+SIDE_RAY_M = 0.1  # half-width of the rays that measure a side's free range
 
 
 @dataclass(frozen=True)
@@ -81,8 +101,19 @@ class ExpertConfig:
     max_pitch_deg: float = 20.0
     climb_steps: float = 3.0
     pixel_stride: int = 2
+    confined: bool = True  # slow, stop and turn in place before walls (False: cruise only)
+    period_s: float = 2.0  # control period (s): step_m / period_s is the cruise speed
+    surge_accel_mps2: float = 0.25  # the vehicle's surge acceleration (braking distance)
+    wall_corridor_m: float = 0.5  # half-width of the corridor whose clearance sets the surge
+    wall_margin_m: float = 0.5  # kept between the stopped vehicle and the nearest obstacle
+    resume_m: float = 3.0  # clearance straight ahead that ends a turn in place
 
     def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise UivnavError(f"expert {name} must be a finite number, got {value!r}")
+        if not isinstance(self.confined, bool):
+            raise UivnavError(f"expert confined must be true or false, got {self.confined!r}")
         positive = (
             "target_altitude_m",
             "step_m",
@@ -92,11 +123,15 @@ class ExpertConfig:
             "danger_m",
             "corridor_m",
             "climb_steps",
+            "period_s",
+            "surge_accel_mps2",
+            "wall_corridor_m",
+            "resume_m",
         )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise UivnavError(f"expert {name} must be positive, got {getattr(self, name)!r}")
-        for name in ("clearance_m", "min_ooi_m2", "straight_margin"):
+        for name in ("clearance_m", "min_ooi_m2", "straight_margin", "wall_margin_m"):
             if not getattr(self, name) >= 0:
                 raise UivnavError(f"expert {name} must be ≥ 0, got {getattr(self, name)!r}")
         if not 0 <= self.turn_steps <= 100:
@@ -119,6 +154,8 @@ class Decision:
     altitude_m: float | None
     pitch_rad: float
     reason: str
+    clear_m: np.ndarray | None = None  # per yaw class: clearance along its bearing (confined)
+    turning: int | None = None  # +1 / -1: turning in place left / right (confined)
 
 
 class Expert:
@@ -140,9 +177,12 @@ class Expert:
         n_safe = int(math.ceil(cfg.danger_m / cfg.step_m)) + 1
         self._samples = [_resample(self._path(c, n_safe), SAMPLE_M) for c in range(N_CLASSES)]
 
-    def label(self, depth: np.ndarray, seg: np.ndarray, pitch_rad: float | None = None) -> Action:
-        """The yaw and pitch classes for this frame (``pitch_rad``: vehicle pitch, if known)."""
-        return self.decide(depth, seg, pitch_rad).action
+    def label(
+        self, depth: np.ndarray, seg: np.ndarray, pitch_rad: float | None = None, **state
+    ) -> Action:
+        """The yaw and pitch classes (and surge) for this frame (``pitch_rad``: vehicle pitch,
+        if known; ``state``: :meth:`decide`'s ``speed_mps`` and ``turning``)."""
+        return self.decide(depth, seg, pitch_rad, **state).action
 
     # --- geometry ------------------------------------------------------------------------------
     def _camera_rays(self, shape: tuple[int, int]) -> tuple[CameraConfig, np.ndarray]:
@@ -190,9 +230,18 @@ class Expert:
 
     # --- the decision --------------------------------------------------------------------------
     def decide(
-        self, depth: np.ndarray, seg: np.ndarray, pitch_rad: float | None = None
+        self,
+        depth: np.ndarray,
+        seg: np.ndarray,
+        pitch_rad: float | None = None,
+        *,
+        speed_mps: float | None = None,
+        turning: int | None = None,
     ) -> Decision:
-        """Score every yaw candidate and choose yaw and pitch classes (see the module docstring)."""
+        """Score every yaw candidate and choose yaw and pitch classes and the surge (see the
+        module docstring). ``speed_mps``: the vehicle's forward speed now (None: cruise, the
+        worst case); ``turning``: the previous decision's ``turning`` (a turn in place goes on
+        the same way until the way ahead is clear)."""
         depth = np.asarray(depth, dtype=np.float64)
         seg = np.asarray(seg)
         if depth.ndim != 2 or seg.shape != depth.shape:
@@ -254,8 +303,58 @@ class Expert:
                     blocked[c] = float(along[np.argmax(inside)])
                     obstacle_counts[c] = int(near.any(axis=0).sum())
         yaw, reason = self._choose_yaw(scores, blocked, obstacle_counts)
-        pitch_class = self._choose_pitch(altitude, pitch, blocked[yaw] < cfg.danger_m)
-        return Decision(Action(yaw, pitch_class), scores, blocked, altitude, pitch, reason)
+        if not cfg.confined:
+            pitch_class = self._choose_pitch(altitude, pitch, blocked[yaw] < cfg.danger_m)
+            return Decision(Action(yaw, pitch_class), scores, blocked, altitude, pitch, reason)
+        # confined water: the clearance along each class's bearing sets the surge
+        walls = plane[obstacle]
+        bearings = np.array([self.actions.yaw_change_rad(c) for c in range(N_CLASSES)])
+        clear = _clearance(walls, bearings, cfg.wall_corridor_m, cam.max_range_m)
+        u0 = self.speed_mps if speed_mps is None else max(0.0, float(speed_mps))
+        straight = clear[CENTER_CLASS]
+        surge, prev = None, turning
+        if turning is None or straight >= cfg.resume_m:
+            surge = next((s for s in SURGES if self._fits(u0, s, clear[yaw])), None)
+            turning = None
+        if surge is not None:
+            pitch_class = self._choose_pitch(altitude, pitch, blocked[yaw] < cfg.danger_m)
+            if surge < 1.0:
+                reason += f"; slow ({clear[yaw]:.1f} m clear)"
+            action = Action(yaw, pitch_class, surge)
+            return Decision(action, scores, blocked, altitude, pitch, reason, clear, None)
+        if turning is None:  # a new turn in place, or one handed back and met again at once
+            turning = prev if prev is not None else self._free_side(walls, cam.max_range_m)
+        yaw = N_CLASSES - 1 if turning > 0 else 0
+        pitch_class = self._choose_pitch(altitude, pitch, False)
+        side = "left" if turning > 0 else "right"
+        reason = f"{straight:.1f} m clear ahead: stop and turn {side} in place"
+        action = Action(yaw, pitch_class, 0.0)
+        return Decision(action, scores, blocked, altitude, pitch, reason, clear, turning)
+
+    @property
+    def speed_mps(self) -> float:
+        """Cruise speed: one step a control period."""
+        return self.config.step_m / self.config.period_s
+
+    def _fits(self, u0: float, surge: float, clear_m: float) -> bool:
+        """Whether surge ``surge`` from speed ``u0`` stops within ``clear_m`` (see the module
+        docstring): the period's run, the braking after it and the margin."""
+        cfg = self.config
+        run, u_end = surge_profile(u0, surge * self.speed_mps, cfg.period_s, cfg.surge_accel_mps2)
+        return run + u_end**2 / (2.0 * cfg.surge_accel_mps2) + cfg.wall_margin_m <= clear_m
+
+    def _free_side(self, walls: np.ndarray, far_m: float) -> int:
+        """+1 (left) or -1 (right): the side whose bearings the camera sees have the longer
+        free range on average (thin rays: the body-wide corridor would meet the same near
+        corner on every bearing); a tie goes the search direction (left unless ``search =
+        "right"``)."""
+        cfg = self.config
+        side = np.radians(SIDE_BEARINGS_DEG)
+        left = _clearance(walls, side, SIDE_RAY_M, far_m).mean()
+        right = _clearance(walls, -side, SIDE_RAY_M, far_m).mean()
+        if abs(left - right) <= SIDE_TIE_M:
+            return -1 if cfg.search == "right" else 1
+        return 1 if left > right else -1
 
     def _choose_yaw(
         self, scores: np.ndarray, blocked: np.ndarray, counts: np.ndarray
@@ -290,6 +389,20 @@ class Expert:
         return self.actions.pitch_class_for(target - pitch)
 
 
+def _clearance(points: np.ndarray, bearings: np.ndarray, half_width: float, far: float):
+    """Per bearing (rad, CCW from ahead): the distance ahead of the nearest of ``points``
+    (M, 2: forward, left metres) inside a corridor ``±half_width`` along it; ``far`` if none."""
+    out = np.full(len(bearings), float(far))
+    if not len(points):
+        return out
+    c, s = np.cos(bearings), np.sin(bearings)
+    along = points[:, :1] * c[None] + points[:, 1:2] * s[None]
+    side = points[:, 1:2] * c[None] - points[:, :1] * s[None]
+    inside = (along > 0) & (np.abs(side) <= half_width)
+    near = np.where(inside, along, np.inf).min(axis=0)
+    return np.minimum(out, near)
+
+
 def _resample(path: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Points every ``spacing`` metres along a polyline and their along-path distances."""
     length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
@@ -321,7 +434,10 @@ class ExpertController:
     """The expert as a :class:`uivnav.sim.controller.Controller` (a reference, never UIVNav).
 
     Each step it labels the rendered frame's ground-truth depth and seg with the vehicle's
-    pitch (its attitude sensor); it never uses the position. The survey altitude is the site's
+    pitch (its attitude sensor) and forward speed; it never uses the position. A turn in place
+    goes on the same way from one step to the next (``Decision.turning``). :meth:`label` and
+    :meth:`flown` split :meth:`act` for DAgger, where the policy flies and the expert labels:
+    its memory then dead-reckons along what was flown. The survey altitude is the site's
     start altitude (what the operator set) unless ``use_site_altitude`` is False. With
     ``memory`` (the default) it scores paths by *new* OOI only: the same survey memory as the
     Navigator's (:mod:`uivnav.perception.memory`, dead reckoning from its commands and the
@@ -338,6 +454,7 @@ class ExpertController:
     def __post_init__(self) -> None:
         self._expert = Expert(self.camera, self.config)
         self._memory = None
+        self._turning: int | None = None
 
     def reset(self, prior, start, vehicle, rng) -> None:
         from uivnav.perception.memory import MemoryConfig, SurveyMemory
@@ -345,21 +462,37 @@ class ExpertController:
         cfg = replace(self.config, step_m=vehicle.step_length_m)
         if self.use_site_altitude:
             cfg = replace(cfg, target_altitude_m=float(prior.start.altitude_m))
+        cfg = replace(cfg, period_s=vehicle.period_s, surge_accel_mps2=vehicle.surge_accel_mps2)
         self._expert = Expert(self.camera, cfg, vehicle.actions)
+        self._turning = None
+        self._memory = None
         if self.memory:
-            mem = MemoryConfig(step_m=vehicle.step_length_m, max_pitch_deg=vehicle.max_pitch_deg)
+            mem = MemoryConfig.for_vehicle(vehicle)
             self._memory = SurveyMemory(mem, self.camera, vehicle.actions)
 
-    def act(self, obs) -> Action:
+    def label(self, obs) -> Decision:
+        """The expert's decision on this observation, OOI its memory holds as imaged drawn as
+        background (call :meth:`flown` with the action flown before the next one)."""
         if obs.depth is None or obs.seg is None:
             raise UivnavError("the expert controller needs depth and seg frames in observations")
         seg = obs.seg
         if self._memory is not None:
             seen = self._memory.observe(obs.depth, seg, obs.attitude)
             seg = np.where(seen, 0, seg).astype(seg.dtype)
-        action = self._expert.label(obs.depth, seg, obs.pose.pitch)
+        decision = self._expert.decide(
+            obs.depth, seg, obs.pose.pitch, speed_mps=obs.pose.surge_mps, turning=self._turning
+        )
+        self._turning = decision.turning
+        return decision
+
+    def flown(self, action: Action) -> None:
+        """The action flown this period (the memory dead-reckons along it)."""
         if self._memory is not None:
             self._memory.command(action)
+
+    def act(self, obs) -> Action:
+        action = self.label(obs).action
+        self.flown(action)
         return action
 
     def done(self) -> bool:

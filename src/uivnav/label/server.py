@@ -84,13 +84,13 @@ def default_annotator() -> str:
 class LabelServerConfig:
     """Where and as whom to label; ``port = 0`` picks a free port."""
 
-    dataset: Path
+    dataset: Path  # the dataset folder
     annotator: str = field(default_factory=default_annotator)
-    host: str = "127.0.0.1"
-    port: int = 8765
-    prefetch: int = 8
+    host: str = "127.0.0.1"  # address to listen on
+    port: int = 8765  # port (0: any free port)
+    prefetch: int = 8  # frames the page loads ahead
     max_depth_m: float | None = None  # IR depth scale; None: frames.csv max_range_m, else 20 m
-    cmap: str = DEFAULT_CMAP
+    cmap: str = DEFAULT_CMAP  # IR colormap
     actions: ActionTable = field(default_factory=ActionTable)
 
     def __post_init__(self) -> None:

@@ -47,18 +47,18 @@ WATER_HALF_M = 45.0
 class BlenderConfig:
     """``uivnav dataset --blender``: ``scenes`` × ``frames`` Cycles frames into ``out``."""
 
-    out: str = "data/blender_val"
-    scenes: int = 8
+    out: str = "data/blender_val"  # dataset folder
+    scenes: int = 8  # Blender scenes
     frames: int = 12  # per scene
-    seed: int = 0
-    width: int = 160
-    height: int = 120
+    seed: int = 0  # scene seed
+    width: int = 160  # image width, px
+    height: int = 120  # image height, px
     samples: int = 16  # Cycles path-tracing samples per pixel
     hfov_deg: float = 80.0  # as the simulator's camera (sim/camera.py)
-    tilt_down_deg: float = 30.0
-    max_range_m: float = 20.0
-    threads: int = 2
-    progress: bool = True
+    tilt_down_deg: float = 30.0  # camera tilt below horizontal, deg
+    max_range_m: float = 20.0  # depth clip range, m
+    threads: int = 2  # Blender render threads
+    progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
         if not (1 <= self.scenes <= 1000 and 1 <= self.frames <= 10000):

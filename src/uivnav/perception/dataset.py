@@ -50,9 +50,25 @@ class DatasetConfig:
     clearance_m: float = 1.0  # horizontal distance kept from obstacles
     progress: bool = True
     ray: RayConfig | None = None  # render each site as a Ray task there (docs/scale-out.md)
+    # domain randomization (Tobin et al. 2017): materials, light, water and camera drawn per
+    # site and frame, recorded in frames.csv as dr_* columns; off = the benchmark's rendering
+    randomize: bool = False
+    randomize_share: float = 0.6  # share of sites randomized (the rest rendered as by default)
+    pillars: tuple[int, int] = (2, 9)  # extra pillars ahead of the survey per randomized site
 
     def __post_init__(self) -> None:
         from uivnav.sim.world import OOI_KINDS
+
+        if not isinstance(self.randomize, bool):
+            raise UivnavError(f"randomize must be true or false, got {self.randomize!r}")
+        share = self.randomize_share
+        if not (isinstance(share, int | float) and 0.0 <= share <= 1.0):
+            raise UivnavError(f"randomize_share must be in [0, 1], got {share!r}")
+        lo_p, hi_p = self.pillars
+        if not (isinstance(lo_p, int) and isinstance(hi_p, int) and 0 <= lo_p <= hi_p <= 50):
+            raise UivnavError(
+                f"pillars must be (low, high) with 0 ≤ low ≤ high ≤ 50, got {lo_p, hi_p}"
+            )
 
         if self.sites < 1 or self.frames < 1:
             raise UivnavError(f"sites and frames must be ≥ 1, got {self.sites} and {self.frames}")
@@ -285,6 +301,35 @@ def _site(cfg: DatasetConfig, index: int, site_seed: int):
     return generate_tank(rng, ooi=cfg.ooi, name=name)
 
 
+def _add_pillars(site, poses: list, rng: np.random.Generator, count: int, clearance: float):
+    """``site`` with up to ``count`` extra pillars (discs or square posts 0.2–1 m across,
+    at 1.5–7 m in front of survey poses), each at least ``clearance`` from every pose and 1.5
+    m from the start: near vertical obstacles of the frames' own colours, for the depth net."""
+    from dataclasses import replace
+
+    from uivnav.sim.world import OBSTACLE
+
+    classes = site.classes.copy()
+    xs, ys = site.cell_centres()
+    px = np.array([p.x for p in poses])
+    py = np.array([p.y for p in poses])
+    for _ in range(count):
+        pose = poses[int(rng.integers(len(poses)))]
+        dist, ang = rng.uniform(1.5, 7.0), pose.heading + rng.normal(0.0, 0.35)
+        cx, cy = pose.x + dist * math.cos(ang), pose.y + dist * math.sin(ang)
+        rad, square = rng.uniform(0.1, 0.5), rng.random() < 0.4
+        reach = rad * (math.sqrt(2.0) if square else 1.0)
+        near_pose = float(np.min(np.hypot(px - cx, py - cy))) - reach < clearance
+        near_start = math.hypot(site.start.x_m - cx, site.start.y_m - cy) < reach + 1.5
+        if near_pose or near_start:
+            continue
+        dx, dy = np.abs(xs[None, :] - cx), np.abs(ys[:, None] - cy)
+        mask = np.maximum(dx, dy) <= rad if square else np.hypot(dx, dy) <= rad
+        classes[mask] = OBSTACLE
+    height = float(rng.uniform(1.0, 10.0))  # blocks to tall pillars
+    return replace(site, classes=classes, obstacle_height_m=height)
+
+
 def _row(frame_id, site, index, site_seed, frame_seed, pose, alt, water, camera) -> dict:
     row = {
         "frame_id": frame_id,
@@ -325,15 +370,61 @@ def _render_site(job: tuple[DatasetConfig, int, int]) -> list[tuple]:
     site = _site(cfg, i, site_seed)
     water = random_water(site_rng)
     poses = survey_trajectory(site, cfg, site_rng, cfg.frames)
+    dr_rng = np.random.default_rng([cfg.seed, i, 303])  # its own stream: default draws unchanged
+    dr_on = cfg.randomize and dr_rng.random() < cfg.randomize_share
+    site_dr: dict[str, float] = {}
+    if dr_on:
+        from uivnav.sim.optics import randomized_water
+        from uivnav.sim.render_scene import draw_scene_randomization
+
+        count = int(dr_rng.integers(cfg.pillars[0], cfg.pillars[1] + 1))
+        site = _add_pillars(site, poses, dr_rng, count, cfg.clearance_m)
+        water = randomized_water(dr_rng)
+        site_dr = {"pillars": float(count), **draw_scene_randomization(dr_rng)}
     renderer = Renderer(site, camera=camera, water=water, seed=site_seed)
+    if dr_on:
+        renderer.randomize(site_dr)
     frames = []
     for j in range(have, cfg.frames):
         frame_seed = int(np.random.default_rng([cfg.seed, i, 202, j]).integers(1 << 31))
-        frame = renderer.render(poses[j], np.random.default_rng(frame_seed))
         alt = altitude(site, poses[j])
         row = _row(None, site, i, site_seed, frame_seed, poses[j], alt, water, camera)
+        if cfg.randomize:  # every row of a randomized dataset has every dr_* column
+            row.update(dict.fromkeys(dr_columns()))
+        if dr_on:
+            frame, frame_dr = _randomized_frame(renderer, poses[j], cfg, i, j)
+            row.update({f"dr_{k}": v for k, v in {"on": 1.0, **site_dr, **frame_dr}.items()})
+        else:
+            frame = renderer.render(poses[j], np.random.default_rng(frame_seed))
+            if cfg.randomize:
+                row["dr_on"] = 0.0
         frames.append((frame.rgb, frame.depth, frame.seg, row))
     return frames
+
+
+def dr_columns() -> list[str]:
+    """The ``dr_*`` frames.csv columns of a randomized dataset (a site not randomized has
+    ``dr_on`` 0 and the others empty)."""
+    from uivnav.sim.camera import draw_camera_response
+    from uivnav.sim.render import draw_vehicle_light
+    from uivnav.sim.render_scene import draw_scene_randomization
+
+    rng = np.random.default_rng(0)
+    keys = ["on", "pillars", *draw_scene_randomization(rng), *draw_vehicle_light(rng)]
+    return [f"dr_{k}" for k in keys + list(draw_camera_response(rng))]
+
+
+def _randomized_frame(renderer, pose, cfg: DatasetConfig, i: int, j: int):
+    """Frame ``j`` of randomized site ``i``: rendered noise-free, then a lamp at the camera
+    and a randomized camera response (drawn from ``default_rng([seed, i, 404, j])``)."""
+    from uivnav.sim.camera import apply_camera_response, draw_camera_response
+    from uivnav.sim.render import Frame, add_vehicle_light, draw_vehicle_light
+
+    rng = np.random.default_rng([cfg.seed, i, 404, j])
+    params = {**draw_vehicle_light(rng), **draw_camera_response(rng)}
+    frame = renderer.render(pose, None)
+    rgb = add_vehicle_light(frame.rgb, frame.depth, renderer.camera, renderer.water, params)
+    return Frame(apply_camera_response(rgb, params), frame.depth, frame.seg), params
 
 
 def make_dataset(cfg: DatasetConfig) -> Path:

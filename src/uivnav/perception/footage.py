@@ -44,16 +44,16 @@ class FootageConfig:
     """``uivnav dataset --from-video FILE`` / ``--from-images DIR`` into ``out``."""
 
     source: str
-    out: str
+    out: str  # dataset folder
     kind: str = "video"  # video | images
     masks: str | None = None  # images only: a folder of mask PNGs named like the images
     every: int = 1  # video: keep every n-th frame
-    max_frames: int | None = None
-    width: int = 160
-    height: int = 120
+    max_frames: int | None = None  # import at most this many frames
+    width: int = 160  # image width, px (other sizes: see --resize)
+    height: int = 120  # image height, px
     resize: str = "crop"  # crop | refuse
     group: int = 5  # consecutive frames per world name
-    ooi: str = "oyster"
+    ooi: str = "oyster"  # OOI kind of the footage: oyster | rock
 
     def __post_init__(self) -> None:
         from uivnav.sim.world import OOI_KINDS

@@ -5,8 +5,10 @@ This memory gives it one from what the vehicle already has — never a DVL, USBL
 simulator's true pose:
 
 * **Dead reckoning.** The vehicle's own commands and the attitude the autopilot reports
-  (ArduSub's ATTITUDE: compass heading, pitch). Each control period the position moves
-  ``step_m × surge × cos(pitch)`` along the heading (the nominal cruise distance of a period).
+  (ArduSub's ATTITUDE: compass heading, pitch). Each control period the position moves along
+  the heading by the distance the commanded surge gives at the nominal cruise speed
+  (``step_m`` a period), ramped at the nominal surge acceleration as the vehicle model ramps it
+  (a stop still coasts while braking, a restart is slow to gain speed), × cos(pitch).
   Without ATTITUDE the heading and pitch are the commanded ones, integrated from the action
   classes. Currents, speed errors and heading errors are not seen, so the frame drifts; the
   memory degrades with the drift rather than breaking.
@@ -24,13 +26,20 @@ simulator's true pose:
   the policy alone would search on the spot (its expert sweeps in a circle), flying over what it
   has imaged already. :meth:`SurveyMemory.search` then steers instead toward the nearest
   *frontier* — a cell where OOI was imaged next to seabed never imaged, where the reef may go
-  on; with none, the nearest edge of the imaged area — weighing distance, the turn and
-  (``home_weight``) the distance from the start, so the imaged area grows outward from where the
-  survey began instead of running off in one direction. With no frontier within
-  ``search_radius_m``, or with an obstacle in the corridor ``clear_m`` ahead (avoiding it is
-  the policy's and the safety layer's job), the policy's action stands. The turn it takes is the one
-  nearest the frontier's bearing whose next ``clear_m`` keep ``OBSTACLE_MARGIN_M`` from every
-  cell where an obstacle was imaged; with none, the policy's. Pitch stays the policy's.
+  on — weighing distance, the turn and (``home_weight``) the distance from the start. With no
+  such frontier within ``search_radius_m`` (no reef seen yet, or every reef edge imaged), it
+  flies an *expanding spiral* about the start (the search-and-rescue pattern: an Archimedean
+  spiral whose rings lie ``spiral_spacing_m`` apart, about one swath of the camera), taken up at
+  the radius the vehicle is at, so the imaged area grows outward from where the survey began
+  instead of running off in one direction. With an obstacle in the corridor ``clear_m`` ahead
+  (avoiding it is the policy's and the safety layer's job), the policy's action stands — unless
+  the imaged area has not grown for ``stall_periods`` (the policy circling an obstacle it never
+  leaves). The turn it takes is the one nearest the frontier's bearing whose next ``clear_m``
+  keep ``OBSTACLE_MARGIN_M`` from every cell where an obstacle was imaged; with none, the
+  policy's. When stalled it forgives the obstacles remembered within ``OBSTACLE_MARGIN_M`` of the
+  track already flown (the water was crossed; a depth net smears an obstacle's edges into the
+  water before it) and, with no turn clear, takes the one with the longest clear run. Pitch
+  stays the policy's.
 
 :meth:`SurveyMemory.observe` returns, for one frame, the OOI pixels whose seabed point is seen.
 The Navigator draws those as background in the IR (see :func:`uivnav.perception.ir.segdepth`
@@ -49,6 +58,7 @@ from uivnav.actions import Action, ActionTable
 from uivnav.errors import UivnavError
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig, camera_to_world
+from uivnav.sim.vehicle import VehicleConfig, surge_profile
 
 log = logging.getLogger(__name__)
 
@@ -61,25 +71,47 @@ OBSTACLE_RISE_M = 1.0  # a point this far above the seabed is an obstacle (reef 
 @dataclass(frozen=True)
 class MemoryConfig:
     """The memory's geometry. ``step_m``: ground distance of one control period at cruise
-    (speed × period); ``extent_m``: side of the square grid around the start (points beyond it
-    are never remembered)."""
+    (speed × period); ``period_s``, ``surge_accel_mps2`` and ``max_yaw_rate_dps``: the nominal
+    vehicle the dead reckoning models (the simulator's BlueROV2 defaults); ``extent_m``: side of
+    the square grid around the start (points beyond it are never remembered)."""
 
     cell_m: float = 0.5
     recent_periods: int = 10
     usable_range_m: float = 10.0
     step_m: float = 1.0
+    period_s: float = 2.0
+    surge_accel_mps2: float = 0.25
+    max_yaw_rate_dps: float = 30.0
     max_pitch_deg: float = 30.0
     extent_m: float = 400.0
     min_new_ooi_px: int = 20
     search_radius_m: float = 40.0
     turn_cost_m_per_rad: float = 4.0
     home_weight: float = 0.5
+    spiral_spacing_m: float = 8.0
+    stall_periods: int = 15
     clear_m: float = 8.0
+
+    @classmethod
+    def for_vehicle(cls, vehicle: VehicleConfig, **changes) -> MemoryConfig:
+        """The memory of a vehicle: its cruise step, period, surge and turn limits."""
+        return cls(
+            step_m=vehicle.step_length_m,
+            period_s=vehicle.period_s,
+            surge_accel_mps2=vehicle.surge_accel_mps2,
+            max_yaw_rate_dps=vehicle.max_yaw_rate_dps,
+            max_pitch_deg=vehicle.max_pitch_deg,
+            **changes,
+        )
 
     def __post_init__(self) -> None:
         if not (isinstance(self.recent_periods, int) and 1 <= self.recent_periods <= 1000):
             raise UivnavError(
                 f"memory recent_periods must be an integer in 1..1000, got {self.recent_periods!r}"
+            )
+        if not (isinstance(self.stall_periods, int) and 1 <= self.stall_periods <= 1000):
+            raise UivnavError(
+                f"memory stall_periods must be an integer in 1..1000, got {self.stall_periods!r}"
             )
         if not (isinstance(self.min_new_ooi_px, int) and self.min_new_ooi_px >= 0):
             raise UivnavError(f"memory min_new_ooi_px must be ≥ 0, got {self.min_new_ooi_px!r}")
@@ -87,8 +119,12 @@ class MemoryConfig:
             "cell_m",
             "usable_range_m",
             "step_m",
+            "period_s",
+            "surge_accel_mps2",
+            "max_yaw_rate_dps",
             "extent_m",
             "search_radius_m",
+            "spiral_spacing_m",
             "clear_m",
         ):
             value = getattr(self, name)
@@ -102,17 +138,24 @@ class MemoryConfig:
             )
 
 
+def _wrap(angle):
+    """Angle(s) wrapped into [-π, π)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
 class DeadReckoning:
     """Position (m) in the frame of the run's start, from commands and attitude alone."""
 
-    def __init__(self, step_m: float, actions: ActionTable, max_pitch_deg: float) -> None:
-        self.step_m, self.actions = float(step_m), actions
-        self.max_pitch = math.radians(max_pitch_deg)
+    def __init__(self, config: MemoryConfig, actions: ActionTable) -> None:
+        self.config, self.actions = config, actions
+        self.max_pitch = math.radians(config.max_pitch_deg)
+        self.max_turn = math.radians(config.max_yaw_rate_dps) * config.period_s
         self.reset()
 
     def reset(self) -> None:
         self.x = self.y = 0.0
         self.heading = self.pitch = 0.0
+        self.speed = 1.0  # surge as a fraction of cruise (a run starts at cruise, as the sim's)
         self._commanded: Action | None = None
         self._started = False
 
@@ -124,7 +167,8 @@ class DeadReckoning:
         """Advance over the period just flown (at the frame that starts the next one)."""
         action = self._commanded
         if action is not None:
-            heading = self.heading + self.actions.yaw_change_rad(action.yaw_class)
+            turn = self.actions.yaw_change_rad(action.yaw_class)
+            heading = self.heading + min(max(turn, -self.max_turn), self.max_turn)
             pitch = self.pitch + self.actions.pitch_change_rad(action.pitch_class)
             pitch = min(max(pitch, -self.max_pitch), self.max_pitch)
         else:
@@ -132,7 +176,11 @@ class DeadReckoning:
         if attitude is not None:
             heading, pitch = float(attitude.heading), float(attitude.pitch)
         if action is not None and self._started:
-            run = self.step_m * float(getattr(action, "surge", 1.0)) * math.cos(pitch)
+            cfg = self.config
+            # in units of cruise speed and one period, the ramp of the vehicle model's surge
+            ramp = cfg.surge_accel_mps2 * cfg.period_s**2 / cfg.step_m
+            share, self.speed = surge_profile(self.speed, float(action.surge), 1.0, ramp)
+            run = cfg.step_m * share * math.cos(pitch)
             self.x += run * math.cos(heading)
             self.y += run * math.sin(heading)
         self.heading, self.pitch = heading % (2 * math.pi), pitch
@@ -150,13 +198,12 @@ class SurveyMemory:
     ) -> None:
         self.config = config or MemoryConfig()
         self.camera = camera or CameraConfig()
-        self.dr = DeadReckoning(
-            self.config.step_m, actions or ActionTable(), self.config.max_pitch_deg
-        )
+        self.dr = DeadReckoning(self.config, actions or ActionTable())
         n = int(math.ceil(self.config.extent_m / self.config.cell_m))
         self._first = np.full((n, n), -1, np.int32)  # period first imaged; -1 never
         self._ooi = np.zeros((n, n), bool)  # OOI imaged in the cell
         self._obst = np.zeros((n, n), bool)  # an obstacle imaged in the cell
+        self._flown = np.zeros((n, n), bool)  # within OBSTACLE_MARGIN_M of the track flown
         self._rays: dict[tuple[int, int], np.ndarray] = {}
         self.reset()
 
@@ -165,9 +212,14 @@ class SurveyMemory:
         self._first[:] = -1
         self._ooi[:] = False
         self._obst[:] = False
+        self._flown[:] = False
         self.new_ooi_px: int | None = None  # new OOI pixels of the frame just observed
         self.obstacle_near = False  # an obstacle within clear_m in the frame just observed
+        self._last_new_cells = 0  # the period the imaged area last grew by a square metre
         self.searching = 0  # periods steered by the frontier search
+        # the spiral search: its sense (+1 counter-clockwise), radius (m), the bearing from the
+        # start at the last spiral period, and that period (-1: not spiralling)
+        self._spiral_sense, self._spiral_r, self._spiral_b, self._spiral_at = 1.0, 0.0, 0.0, -1
         self.dr.reset()
         self.frames = 0  # frames observed
         self.periods = 0  # control periods dead-reckoned (frames and unusable frames)
@@ -192,24 +244,34 @@ class SurveyMemory:
         observed shows no new OOI (see the module docstring)."""
         if self.new_ooi_px is None or self.new_ooi_px >= self.config.min_new_ooi_px:
             return action
-        if self.obstacle_near:  # the policy was taught to avoid obstacles: leave it the helm
+        # the policy was taught to avoid obstacles: leave it the helm, unless the imaged area has
+        # not grown for stall_periods (it is circling an obstacle it will never leave)
+        stalled = self.periods - self._last_new_cells >= self.config.stall_periods
+        if self.obstacle_near and not stalled:
             return action
         bearing = self._frontier_bearing()
         if bearing is None:
             return action
         step = math.radians(self.dr.actions.yaw_delta_deg)
         want = max(-3, min(3, round(bearing / step)))
-        for turn in sorted(range(-3, 4), key=lambda t: (abs(t - want), -t * want)):
-            if self._clear(self.dr.heading + turn * step):
-                self.searching += 1
-                return replace(action, yaw_class=3 + turn)
-        return action
+        turns = sorted(range(-3, 4), key=lambda t: (abs(t - want), -t * want))
+        # stalled: the obstacles remembered where the vehicle has flown were spurious
+        obst = self._obst & ~self._flown if stalled else self._obst
+        free = [self._free_m(self.dr.heading + turn * step, obst) for turn in turns]
+        if max(free) >= self.config.clear_m:  # the turn nearest the frontier that is clear
+            turn = turns[free.index(next(f for f in free if f >= self.config.clear_m))]
+        elif stalled and max(free) > 0:  # boxed in by remembered obstacles: the freest turn
+            turn = turns[free.index(max(free))]
+        else:
+            return action
+        self.searching += 1
+        return replace(action, yaw_class=3 + turn)
 
-    def _clear(self, heading: float) -> bool:
-        """Whether the next ``clear_m`` along ``heading`` keep ``OBSTACLE_MARGIN_M`` from every
-        cell where an obstacle was imaged."""
+    def _free_m(self, heading: float, obst: np.ndarray) -> float:
+        """How far along ``heading`` (up to ``clear_m``) the path keeps ``OBSTACLE_MARGIN_M``
+        from every obstacle cell of ``obst``."""
         cell = self.config.cell_m
-        n = self._obst.shape[0]
+        n = obst.shape[0]
         half = 0.5 * n * cell
         margin = int(math.ceil(OBSTACLE_MARGIN_M / cell))
         for d in np.arange(cell, self.config.clear_m + 1e-9, cell):
@@ -217,9 +279,9 @@ class SurveyMemory:
             r = int((self.dr.y + d * math.sin(heading) + half) / cell)
             r0, r1 = max(r - margin, 0), min(r + margin + 1, n)
             c0, c1 = max(c - margin, 0), min(c + margin + 1, n)
-            if r0 < r1 and c0 < c1 and self._obst[r0:r1, c0:c1].any():
-                return False
-        return True
+            if r0 < r1 and c0 < c1 and obst[r0:r1, c0:c1].any():
+                return float(d - cell)
+        return self.config.clear_m
 
     def _frontier_bearing(self) -> float | None:
         """Heading change (rad, CCW) toward the cheapest frontier cell, or None."""
@@ -234,24 +296,43 @@ class SurveyMemory:
             return None
         never = self._first[r0 - 1 : r1 + 1, c0 - 1 : c1 + 1] < 0
         open_side = never[:-2, 1:-1] | never[2:, 1:-1] | never[1:-1, :-2] | never[1:-1, 2:]
-        frontier = open_side & ~never[1:-1, 1:-1]
-        for cells in (self._ooi[r0:r1, c0:c1] & open_side, frontier):
-            rows, cols = np.nonzero(cells)
-            if not rows.size:
-                continue
-            x = (cols + c0 + 0.5) * cell - half
-            y = (rows + r0 + 0.5) * cell - half
-            dx, dy = x - self.dr.x, y - self.dr.y
-            dist = np.hypot(dx, dy)
-            turn = (np.arctan2(dy, dx) - self.dr.heading + math.pi) % (2 * math.pi) - math.pi
-            ok = (dist >= 3.0) & (dist <= cfg.search_radius_m)
-            if not ok.any():
-                continue
-            # near first, turning little, and growing the imaged area outward from the start
-            cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn) + cfg.home_weight * np.hypot(x, y)
-            best = np.flatnonzero(ok)[np.argmin(cost[ok])]
-            return float(turn[best])
-        return None
+        rows, cols = np.nonzero(self._ooi[r0:r1, c0:c1] & open_side)
+        x = (cols + c0 + 0.5) * cell - half
+        y = (rows + r0 + 0.5) * cell - half
+        dx, dy = x - self.dr.x, y - self.dr.y
+        dist = np.hypot(dx, dy)
+        turn = _wrap(np.arctan2(dy, dx) - self.dr.heading)
+        ok = (dist >= 3.0) & (dist <= cfg.search_radius_m)
+        if not ok.any():
+            return self._spiral_turn()
+        # near first, turning little, and growing the imaged area outward from the start
+        cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn) + cfg.home_weight * np.hypot(x, y)
+        return float(turn[np.flatnonzero(ok)[np.argmin(cost[ok])]])
+
+    def _spiral_turn(self) -> float | None:
+        """Heading change onto the expanding spiral about the start (pure pursuit of a point two
+        periods ahead on it), taken up at the current radius (at least half a ring's spacing) when
+        the spiral (re)starts."""
+        x, y = self.dr.x, self.dr.y
+        radius = math.hypot(x, y)
+        if radius < 1e-6:
+            return None
+        growth = self.config.spiral_spacing_m / (2 * math.pi)  # radius gained per radian
+        bearing = math.atan2(y, x)  # from the start
+        if self._spiral_at != self.periods - 1:  # (re)start: the sense that turns least
+            self._spiral_r = max(radius, 0.5 * self.config.spiral_spacing_m)
+            ccw = abs(_wrap(bearing + math.pi / 2 - self.dr.heading))
+            self._spiral_sense = 1.0 if ccw <= math.pi / 2 else -1.0
+        else:
+            self._spiral_r += growth * max(
+                0.0, self._spiral_sense * _wrap(bearing - self._spiral_b)
+            )
+        self._spiral_b, self._spiral_at = bearing, self.periods
+        ahead = 2.0 * self.config.step_m / max(self._spiral_r, self.config.step_m)
+        aim_b = bearing + self._spiral_sense * ahead
+        aim_r = self._spiral_r + growth * ahead
+        aim_x, aim_y = aim_r * math.cos(aim_b), aim_r * math.sin(aim_b)
+        return float(_wrap(math.atan2(aim_y - y, aim_x - x) - self.dr.heading))
 
     def advance(self, attitude: Attitude | None = None) -> None:
         """Dead-reckon over the period just flown (also for a frame that could not be used)."""
@@ -264,8 +345,26 @@ class SurveyMemory:
             if not self._warned:
                 log.warning("no ATTITUDE from the vehicle: the memory uses the commanded heading")
                 self._warned = True
+        x0, y0 = self.dr.x, self.dr.y
         self.dr.update(attitude)
+        self._fly_over(x0, y0)
         self.periods += 1
+
+    def _fly_over(self, x0: float, y0: float) -> None:
+        """Mark the water within ``OBSTACLE_MARGIN_M`` of the track just flown (from ``x0, y0``
+        to now): a stalled search forgives the obstacles remembered there (spurious returns
+        that would otherwise box it in where it has flown)."""
+        cell, n = self.config.cell_m, self._flown.shape[0]
+        half = 0.5 * n * cell
+        reach = int(math.ceil(OBSTACLE_MARGIN_M / cell))
+        length = math.hypot(self.dr.x - x0, self.dr.y - y0)
+        for t in np.linspace(0.0, 1.0, max(2, int(length / cell) + 2)):
+            c = int((x0 + t * (self.dr.x - x0) + half) / cell)
+            r = int((y0 + t * (self.dr.y - y0) + half) / cell)
+            r0, r1 = max(r - reach, 0), min(r + reach + 1, n)
+            c0, c1 = max(c - reach, 0), min(c + reach + 1, n)
+            if r0 < r1 and c0 < c1:
+                self._flown[r0:r1, c0:c1] = True
 
     def observe(
         self, depth: np.ndarray, seg: np.ndarray, attitude: Attitude | None = None
@@ -287,6 +386,8 @@ class SurveyMemory:
         seen &= ooi
         self.new_ooi_px = int(ooi.sum() - seen.sum())
         new = valid & (first < 0)
+        if np.unique(row[new] * self._first.shape[1] + col[new]).size * self.config.cell_m**2 >= 1:
+            self._last_new_cells = now
         self._first[row[new], col[new]] = now
         self._ooi[row[ooi], col[ooi]] = True
         self._obst[row[obstacle], col[obstacle]] = True

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from uivnav.errors import UivnavError
 from uivnav.parallel.ddp import Dist, is_main_process, setup
-from uivnav.perception.losses import berhu_loss, soft_jaccard_loss
+from uivnav.perception.losses import berhu_loss, gradient_matching_loss, soft_jaccard_loss
 from uivnav.perception.nets import (
     KINDS,
     PRESETS,
@@ -40,6 +40,7 @@ from uivnav.perception.tensors import Tensors
 USABLE_RANGE_M = 10.0
 PRESET_EPOCHS = {"tiny": 2, "quick": 15, "paper": 100}
 LR_DECAYS = ("cosine", "step", "none")
+DEPTH_LOSSES = ("berhu", "berhu+grad")  # + the scale-and-shift-invariant gradient term
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,8 @@ class TrainConfig:
     restart: bool = False  # ignore an existing {task}_last.pt
     init: str | None = None  # start from this .pt/.onnx net of ours (fine-tuning; frozen BN)
     augment: bool = False  # photometric camera-response augmentation (perception/augment.py)
+    depth_loss: str = "berhu"  # "berhu+grad": + grad_weight · gradient_matching_loss (MiDaS)
+    grad_weight: float = 1.0
     progress: bool = True
     usable_range_m: float = USABLE_RANGE_M
     command: str = ""
@@ -96,6 +99,11 @@ class TrainConfig:
             raise UivnavError("device 'cuda' requested but no CUDA GPU is available")
         if self.threads is not None and self.threads < 1:
             raise UivnavError(f"threads must be ≥ 1, got {self.threads}")
+        if self.depth_loss not in DEPTH_LOSSES:
+            raise UivnavError(f"depth_loss must be one of {DEPTH_LOSSES}, got {self.depth_loss!r}")
+        w = self.grad_weight
+        if not (isinstance(w, int | float) and math.isfinite(w) and 0 <= w <= 100):
+            raise UivnavError(f"grad_weight must be a number in [0, 100], got {w!r}")
 
     @property
     def n_epochs(self) -> int:
@@ -234,14 +242,22 @@ def evaluate(
 # --- the loop --------------------------------------------------------------------------------
 
 
-def _loss(kind: str, out: torch.Tensor, y: torch.Tensor, ctx: Dist) -> torch.Tensor:
+def _loss(
+    kind: str, out: torch.Tensor, y: torch.Tensor, ctx: Dist, cfg: TrainConfig | None = None
+) -> torch.Tensor:
     """The loss of this process's share, scaled so that the data-parallel average of the
-    gradients is the global batch's (one process: the plain loss)."""
+    gradients is the global batch's (one process: the plain loss). With ``cfg.depth_loss``
+    "berhu+grad" the depth loss adds ``cfg.grad_weight`` × the scale-and-shift-invariant
+    gradient-matching term over pixels within 1.5 × the usable range."""
     out = out.float()
+    geometry = out.new_zeros(())
+    if kind == "depth" and cfg is not None and cfg.depth_loss == "berhu+grad":
+        near = (y > 0) & (y <= 1.5 * cfg.usable_range_m)
+        geometry = cfg.grad_weight * gradient_matching_loss(out, y, near)
     if not ctx.active:
-        return berhu_loss(out, y) if kind == "depth" else soft_jaccard_loss(out, y)
+        return berhu_loss(out, y) + geometry if kind == "depth" else soft_jaccard_loss(out, y)
     if kind == "depth":
-        return berhu_loss(out, y, batch_max=ctx.max) * ctx.share(len(y))
+        return (berhu_loss(out, y, batch_max=ctx.max) + geometry) * ctx.share(len(y))
     return soft_jaccard_loss(out, y, batch_sum=ctx.all_sum)
 
 
@@ -307,7 +323,7 @@ def fit(
         **(info or {}),
         "command": cfg.command,
         "config": asdict(cfg),
-        "loss": "berhu" if cfg.task == "depth" else "soft_jaccard",
+        "loss": cfg.depth_loss if cfg.task == "depth" else "soft_jaccard",
         "optimizer": "adam",
         "n_train": len(train_data),
         "n_val": len(val_data),
@@ -342,7 +358,7 @@ def fit(
                 x = camera_response(x, gen)
             with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
                 pred = net_ddp(x)
-            loss = _loss(cfg.task, pred, y, ctx)
+            loss = _loss(cfg.task, pred, y, ctx, cfg)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
@@ -390,6 +406,7 @@ def fit(
 
 RESUME_KEYS = (
     "data", "ooi", "max_frames", "val_fraction", "seed", "batch_size", "lr", "init", "augment",
+    "depth_loss", "grad_weight",
 )  # fmt: skip
 
 

@@ -111,10 +111,8 @@ def paper_controller(ctx) -> NavigatorController:
 
 
 def survey_memory(camera, vehicle) -> SurveyMemory:
-    """The memory for this camera and vehicle: one period's nominal run is its dead-reckoning
-    step."""
-    config = MemoryConfig(step_m=vehicle.step_length_m, max_pitch_deg=vehicle.max_pitch_deg)
-    return SurveyMemory(config, camera, vehicle.actions)
+    """The memory for this camera and vehicle (its nominal step, surge and turn limits)."""
+    return SurveyMemory(MemoryConfig.for_vehicle(vehicle), camera, vehicle.actions)
 
 
 def gt_ir_controller(ctx) -> NavigatorController:

@@ -9,11 +9,22 @@ the vehicle's pitch), the frames and labels (source ``expert``) are appended to 
 cloning on the dataset. The ``gt-ir`` controller (default, fast) feeds the policy ground-truth
 IR; ``nets`` runs the perception nets as UIVNav does.
 
+Every flight flies what ``uivnav`` flies (``memory``, ``shield``, on by default): the Navigator
+with the survey memory, so the IR it records is the *seen* IR (OOI imaged earlier drawn grey),
+and with the safety layer, which stops and turns in place before walls (``sonar`` mounts the
+forward sonar for it). The expert labels each frame *during* the flight, with its own survey
+memory dead-reckoned along what was flown (the policy's path), so it scores paths by *new* OOI
+as the policy's IR shows them; it is the confined-water teacher of
+:mod:`uivnav.label.expert` (it stops and turns in place near walls; the label is the turn).
+The dataset stores, per frame, the IR the policy saw (``ir/``), the same pixels the Navigator
+fed it, so training and flight draw the IR alike.
+
 Outputs in ``out``: ``bc/`` (π_0 when trained here), ``round_NN/`` (each fine-tuning run),
 ``dagger.csv`` and ``dagger.json`` (one row per round: closed-loop OOI fraction, collisions,
 path length, how the flights ended, frames on which the Navigator held course, frames added,
-validation accuracy). A flight ends at its first collision or on leaving the site
-(:func:`uivnav.sim.rollout.fly`), so ``eval_collisions`` counts flights that ended in one.
+validation accuracy). A flight ends at its first collision, far beyond the site (``lost``) or
+after ``steps`` periods (:func:`uivnav.sim.rollout.fly`), so ``eval_collisions`` counts flights
+that ended in one.
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ import math
 import os
 import sys
 from collections import Counter
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,10 +47,11 @@ from uivnav.io.labels import EXPERT_ANNOTATOR, append_labels, make_label
 from uivnav.io.layout import LABELS_FILE, make_folders, write_frame
 from uivnav.parallel.tasks import RayConfig, connect, failure_report, run_all, run_tasks
 from uivnav.perception.ir import segdepth
-from uivnav.policy.controllers import NavigatorController
+from uivnav.policy.controllers import NavigatorController, survey_memory
 from uivnav.policy.model import load_checkpoint
 from uivnav.policy.navigator import Navigator, shipped_models
 from uivnav.policy.onnx_policy import PolicySession, export_onnx
+from uivnav.policy.shield import Shield, ShieldConfig
 from uivnav.policy.train import TrainConfig, train_policy
 
 PROFILES = {
@@ -75,13 +87,36 @@ class DaggerConfig:
     command: str = ""
     progress: bool = True
     ray: RayConfig | None = None  # fly each rollout as a Ray task there (docs/scale-out.md)
+    memory: bool = True  # fly with the survey memory (the seen IR); the expert labels new OOI
+    shield: bool = True  # fly with the safety layer, as ``uivnav`` does
+    sonar: bool = False  # mount the forward sonar (uivnav.sim.sonar) for the safety layer
+    workers: int = 1  # flights at once in worker processes (one thread each; same results)
 
     def __post_init__(self) -> None:
+        for name in ("memory", "shield", "sonar", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise UivnavError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        for name in ("rounds", "tanks", "seed", "workers"):
+            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int):
+                raise UivnavError(f"{name} must be an integer, got {getattr(self, name)!r}")
         if self.profile not in PROFILES:
             raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
         for key, value in PROFILES[self.profile].items():
             if getattr(self, key) is None:
                 setattr(self, key, value)
+        if self.site_size_m is not None:
+            size = tuple(self.site_size_m)
+            if len(size) != 2 or not all(
+                isinstance(v, (int, float)) and math.isfinite(v) and 8 <= v <= 400 for v in size
+            ):
+                raise UivnavError(f"site_size_m must be two sides of 8..400 m, got {size!r}")
+            self.site_size_m = (float(size[0]), float(size[1]))
+        for name in ("sites", "eval_sites", "steps", "epochs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise UivnavError(f"{name} must be an integer, got {value!r}")
+        if not 1 <= self.workers <= 64:
+            raise UivnavError(f"workers must be in 1..64, got {self.workers}")
         if not 1 <= self.rounds <= 100:
             raise UivnavError(f"rounds must be in 1..100, got {self.rounds}")
         for name in ("sites", "eval_sites", "steps", "epochs"):
@@ -123,10 +158,11 @@ class _Flyer:
 
         self.cfg = cfg
         self.held_frames = 0  # frames the Navigator could not use (it held course)
+        self.flown_irs: list = []  # the IR the policy saw at each step of the last flight
         self.perception = None
         if cfg.controller == "nets":
             if cfg.depth_model:
-                self.perception = Perception.load(cfg.depth_model, cfg.seg_model)
+                self.perception = Perception.load(cfg.depth_model, cfg.seg_model, threads=1)
             else:
                 self.perception = shipped_models(cfg.ooi)[1]
 
@@ -153,10 +189,20 @@ class _Flyer:
             depth, seg = self.perception.predict(frame.rgb)
         return segdepth(depth, seg, ir_spec.max_depth_m, ir_spec.cmap)
 
-    def controller(self, session: PolicySession) -> NavigatorController:
+    def controller(self, session: PolicySession, camera, vehicle) -> NavigatorController:
+        """What ``uivnav`` flies (``uivnav-gt-ir`` with ``gt-ir``): the Navigator with the
+        survey memory and the safety layer when the config asks for them."""
         if self.perception is None:
-            return NavigatorController.ground_truth_ir(session)
-        return NavigatorController(Navigator(self.perception, session))
+            ctrl = NavigatorController.ground_truth_ir(session)
+        else:
+            ctrl = NavigatorController(Navigator(self.perception, session))
+        nav = ctrl.navigator
+        if self.cfg.memory:
+            nav.memory = survey_memory(camera, vehicle)
+        if self.cfg.shield:
+            nav.shield = Shield(ShieldConfig(camera=camera), vehicle)
+        nav.reset()
+        return ctrl
 
     def fly(self, session: PolicySession, stream: int, rnd: int, i: int, record: bool):
         from uivnav.sim.camera import CameraConfig
@@ -169,37 +215,84 @@ class _Flyer:
         vehicle = VehicleConfig(actions=session.meta.actions)
         site, site_seed, water = self.site(stream, rnd, i)
         renderer = Renderer(site, camera, water=water, seed=site_seed)
-        controller = self.controller(session)
+        nav = self.controller(session, camera, vehicle)
+        controller = _Labelling(nav, camera, self.cfg.memory) if record else nav
+        sonar = None
+        if self.cfg.sonar:
+            from uivnav.sim.sonar import SonarConfig
+
+            sonar = SonarConfig()
         run = fly(
             site, controller, camera=camera, vehicle=vehicle, renderer=renderer,
-            seed=site_seed, record_frames=record, max_steps=self.cfg.steps,
+            seed=site_seed, record_frames=record, max_steps=self.cfg.steps, sonar=sonar,
         )  # fmt: skip
-        self.held_frames += controller.navigator.bad_frames
-        return run, site, site_seed, water, camera, vehicle
+        self.held_frames += nav.navigator.bad_frames
+        labels = controller.labels if record else []
+        self.flown_irs = controller.irs if record else []
+        return run, site, site_seed, water, camera, vehicle, labels
 
 
-def append_run(root: Path, run, site, site_seed, water, camera, vehicle, ir_of) -> int:
-    """Label a run's frames with the expert and append frames + labels to the dataset.
+class _Labelling:
+    """A DAgger flight: the Navigator flies, and the expert labels every frame as it comes
+    (see the module docstring). ``irs[j]``: the IR the policy saw at step ``j`` (None on a
+    frame it held course on); ``labels[j]``: the expert's action there."""
 
-    ``ir_of(frame)`` makes the IR stored in ``ir/``: the one the policy saw when it flew (the
-    trained nets' with ``--controller nets``), the same kind the rest of ``ir/`` holds.
+    needs_frames = True
+
+    def __init__(self, nav: NavigatorController, camera, memory: bool) -> None:
+        from uivnav.label.expert import ExpertController
+
+        self.nav, self.name = nav, nav.name
+        self.teacher = ExpertController(camera=camera, memory=memory)
+        self.irs: list[np.ndarray | None] = []
+        self.labels: list = []
+
+    @property
+    def shield_interventions(self) -> int | None:
+        return self.nav.shield_interventions
+
+    def reset(self, prior, start, vehicle, rng) -> None:
+        self.nav.reset(prior, start, vehicle, rng)
+        self.teacher.reset(prior, start, vehicle, rng)
+        self.irs, self.labels = [], []
+
+    def act(self, obs):
+        action = self.nav.act(obs)
+        ir = self.nav.navigator.last_ir
+        self.irs.append(None if ir is None else ir.copy())
+        self.labels.append(self.teacher.label(obs).action)
+        self.teacher.flown(action)  # its memory follows the policy's path
+        return action
+
+    def done(self) -> bool:
+        return False
+
+
+def append_run(
+    root: Path, run, site, site_seed, water, camera, vehicle, actions, irs: list | None
+) -> int:
+    """Append a run's frames and the expert's labels of them (``actions[j]``: frame ``j``'s,
+    made during the flight) to the dataset.
+
+    ``irs[j]`` is stored in ``ir/``: the IR the policy saw when it flew (the trained nets'
+    with ``--controller nets``, the seen IR with the memory); None stores none (the frame's IR
+    is then built from its depth and seg, as for the rest of a dataset without ``ir/``).
     """
-    from uivnav.label.expert import Expert, ExpertConfig
     from uivnav.sim.vehicle import Pose, altitude
 
-    make_folders(root)
-    with_ir = (root / "ir").is_dir()
-    expert_cfg = replace(
-        ExpertConfig(), step_m=vehicle.step_length_m, target_altitude_m=site.start.altitude_m
-    )
-    expert = Expert(camera, expert_cfg, vehicle.actions)
+    make_folders(root, ("rgb", "depth", "seg") + (() if irs is None else ("ir",)))
+    if len(actions) != len(run.frames) or (irs is not None and len(irs) != len(run.frames)):
+        raise UivnavError(
+            f"run {run.site}: {len(run.frames)} frames but {len(actions)} labels"
+            + ("" if irs is None else f" and {len(irs)} IR images")
+        )
     next_id = next_frame_id(root)
     rows, labels = [], []
     for j, frame in enumerate(run.frames):
         pose = Pose(*run.poses[j])
-        action = expert.label(frame.depth, frame.seg, pose.pitch)
+        action = actions[j]
         fid = str(next_id)  # as `uivnav dataset` writes it; files are zero-padded
-        ir = ir_of(frame) if with_ir else None
+        ir = None if irs is None else irs[j]
         write_frame(root, next_id, frame.rgb, frame.depth, frame.seg, ir)
         row = {
             "frame_id": fid, "world": site.name, "site_index": -1, "ooi": site.ooi,
@@ -228,8 +321,10 @@ _worker: dict = {}  # a worker process's _Flyer and policy session, reused acros
 
 def _flight(job: tuple) -> tuple:
     """One flight of a DAgger round (a task: in this process or a Ray worker): ``(run, site,
-    site_seed, water, camera, vehicle, irs, held_frames)``; ``irs`` holds the IR the policy saw
-    of each recorded frame when ``with_ir`` (the dataset keeps an ``ir/`` folder)."""
+    site_seed, water, camera, vehicle, labels, irs, held_frames)``; ``labels`` holds the
+    expert's action for each recorded frame, ``irs`` the IR the policy saw of it when
+    ``with_ir`` (the dataset keeps an ``ir/`` folder) or the IR is the seen one (``memory``):
+    the Navigator's own, or on a frame it held course on Algorithm 1 of the frame."""
     cfg, policy_onnx, stream, rnd, i, with_ir = job
     key = (json.dumps(asdict(cfg), default=str), str(policy_onnx), policy_onnx.stat().st_mtime)
     if _worker.get("key") != key:
@@ -239,8 +334,19 @@ def _flight(job: tuple) -> tuple:
     flyer.held_frames = 0
     record = stream == COLLECT_STREAM  # evaluation flights keep no frames
     flown = flyer.fly(session, stream, rnd, i, record=record)
-    irs = [flyer.ir_of(f, session.meta.ir) for f in flown[0].frames] if record and with_ir else []
+    irs = []
+    if record and (with_ir or cfg.memory):
+        irs = [
+            flyer.ir_of(f, session.meta.ir) if ir is None else ir
+            for f, ir in zip(flown[0].frames, flyer.flown_irs, strict=True)
+        ]
     return (*flown, irs, flyer.held_frames)
+
+
+def _single_threaded() -> None:
+    """Worker initializer: one compute thread per worker process."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["NUMBA_NUM_THREADS"] = "1"
 
 
 def _report(failed: list, total: int, none_left: bool) -> None:
@@ -285,7 +391,8 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
         jobs = [(cfg, onnx, EVAL_STREAM, 0, i, False) for i in range(cfg.eval_sites)]
         flights, failed = run_all(
             _flight, jobs, [f"eval site {i}" for i in range(cfg.eval_sites)], ray=cfg.ray,
-            desc=f"round {rnd}: evaluate", unit="flight", progress=cfg.progress,
+            workers=cfg.workers, initializer=_single_threaded, desc=f"round {rnd}: evaluate",
+            unit="flight", progress=cfg.progress,
         )  # fmt: skip
         _report(failed, len(jobs), none_left=not flights)
         runs = [f[0] for f in flights]
@@ -306,15 +413,14 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             jobs = [(cfg, onnx, COLLECT_STREAM, rnd, i, with_ir) for i in collect]
             for outcome in run_tasks(
                 _flight, jobs, [f"round {rnd} site {i}" for i in collect], ray=cfg.ray,
-                ordered=True, desc=f"round {rnd}: collect", unit="flight",
-                progress=cfg.progress,
+                workers=cfg.workers, initializer=_single_threaded, ordered=True,
+                desc=f"round {rnd}: collect", unit="flight", progress=cfg.progress,
             ):  # fmt: skip
                 if not outcome.ok:
                     failed.append(outcome)
                     continue
                 *flown, irs, _ = outcome.value
-                seen = iter(irs)  # the IR of each frame, in the order append_run asks for it
-                added += append_run(root, *flown, lambda _frame, seen=seen: next(seen))
+                added += append_run(root, *flown, irs if (with_ir or cfg.memory) else None)
             _report(failed, len(jobs), none_left=False)
             row["frames_added"] = added
             policy_pt = train(out / f"round_{rnd + 1:02d}", policy_pt, cfg.epochs)

@@ -29,8 +29,8 @@ from uivnav.errors import UivnavError
 class LossConfig:
     """``lam``: weight of the hard-target CCE (paper: 0.1); ``sigma``: smoothing width, classes."""
 
-    lam: float = 0.1
-    sigma: float = 0.6
+    lam: float = 0.1  # weight of the hard-target CCE (paper: 0.1)
+    sigma: float = 0.6  # label smoothing width, classes
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lam <= 1.0:

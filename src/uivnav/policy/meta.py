@@ -57,8 +57,8 @@ class PolicyConfig:
 class IRSpec:
     """How the IR the policy sees is made (Algorithm 1): colormap and depth scale."""
 
-    cmap: str = DEFAULT_CMAP
-    max_depth_m: float = 20.0
+    cmap: str = DEFAULT_CMAP  # IR colormap
+    max_depth_m: float = 20.0  # IR depth scale, m
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_depth_m) and self.max_depth_m > 0):

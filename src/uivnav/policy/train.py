@@ -51,27 +51,28 @@ RESUME_SETTINGS = ("batch_size", "lr", "flip", "seed", "annotator", "loss")  # m
 class TrainConfig:
     """Behaviour-cloning run. ``backbone``/``epochs`` of None take the profile's value."""
 
-    dataset: str
-    out: str = "runs/policy"
-    profile: str = "quick"
+    dataset: str  # dataset folder with labels.csv
+    out: str = "runs/policy"  # output folder
+    profile: str = "quick"  # tiny (tests), quick (small backbone, 2 CPU cores), paper (ResNet-50)
+    # small_cnn | mobilenet_v3_small | resnet18 | resnet50 (default: the profile's)
     backbone: str | None = None
-    epochs: int | None = None
-    batch_size: int = 32
-    lr: float = 1e-3
-    device: str = "cpu"
-    seed: int = 0
-    val_fraction: float = 0.25
+    epochs: int | None = None  # default: the profile's (tiny 2, quick 15, paper 100)
+    batch_size: int = 32  # frames per batch
+    lr: float = 1e-3  # Adam learning rate
+    device: str = "cpu"  # cpu | cuda
+    seed: int = 0  # split, initialisation and shuffling seed
+    val_fraction: float = 0.25  # held-out share (whole worlds)
     flip: bool = False  # mirror frames + yaw labels; only for mirror-symmetric labellers
-    bf16: bool = False
-    resume: bool = False
-    init: str | None = None
-    annotator: str | None = None
+    bf16: bool = False  # bfloat16 autocast
+    resume: bool = False  # continue from OUT's last epoch
+    init: str | None = None  # fine-tune from this policy checkpoint
+    annotator: str | None = None  # train on this annotator's labels only (default: all)
     loss: LossConfig = field(default_factory=LossConfig)
     ir: IRSpec = field(default_factory=IRSpec)
     actions: ActionTable = field(default_factory=ActionTable)
-    threads: int | None = None
+    threads: int | None = None  # torch CPU threads
     command: str = ""
-    progress: bool = True
+    progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:

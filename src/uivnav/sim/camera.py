@@ -75,3 +75,49 @@ def camera_to_world(heading: float, pitch: float, tilt_down_deg: float) -> np.nd
     ce, se = math.cos(elev), math.sin(elev)
     fx, fy = ce * ch, ce * sh  # forward = (fx, fy, se), right = (sh, -ch, 0)
     return np.array([[sh, se * ch, fx], [-ch, se * sh, fy], [0.0, -fx * ch - fy * sh, se]])
+
+
+# --- domain randomization of the camera response ---------------------------------------------
+
+
+def draw_camera_response(rng: np.random.Generator) -> dict[str, float]:
+    """One randomized camera (white balance, exposure, gamma, vignetting, blur, JPEG, noise),
+    drawn from ``rng``; :func:`apply_camera_response` applies it. Keys become ``dr_*`` columns."""
+    wb = np.exp(rng.uniform(-0.35, 0.35, 3))
+    return {
+        "wb_r": float(wb[0]),
+        "wb_g": float(wb[1]),
+        "wb_b": float(wb[2]),
+        "exposure_stops": float(rng.uniform(-1.5, 1.2)),
+        "gamma": float(np.exp(rng.uniform(-0.45, 0.45))),
+        "vignetting": float(rng.uniform(0.0, 0.6)),
+        "blur_px": float(rng.uniform(0.4, 1.6) if rng.random() < 0.4 else 0.0),
+        "jpeg_quality": float(rng.integers(15, 90) if rng.random() < 0.5 else 0),
+        "noise": float(rng.uniform(0.0, 0.04)),
+        "noise_seed": int(rng.integers(1 << 31)),  # exact in frames.csv
+    }
+
+
+def apply_camera_response(rgb: np.ndarray, params: dict[str, float]) -> np.ndarray:
+    """``rgb`` (uint8 H×W×3, the renderer's gamma-2 encoding) seen through the camera of
+    ``params`` (:func:`draw_camera_response`); the noise comes from ``params["noise_seed"]``."""
+    import cv2
+
+    lin = (rgb.astype(np.float32) / 255.0) ** 2
+    gain = np.array([params["wb_r"], params["wb_g"], params["wb_b"]], np.float32)
+    lin = lin * gain * np.float32(2.0 ** params["exposure_stops"])
+    h, w = rgb.shape[:2]
+    yy, xx = np.meshgrid(np.linspace(-1, 1, h), np.linspace(-1, 1, w), indexing="ij")
+    lin = lin * (1.0 - params["vignetting"] * ((xx**2 + yy**2) / 2.0))[..., None].astype(np.float32)
+    v = np.clip(lin, 0.0, 1.0) ** np.float32(0.5 / params["gamma"])
+    if params["blur_px"] > 0:
+        v = cv2.GaussianBlur(v, (0, 0), params["blur_px"])
+    noise = np.random.default_rng(int(params["noise_seed"])).standard_normal(v.shape)
+    v = v + np.float32(params["noise"]) * noise.astype(np.float32)
+    out = np.clip(np.round(v * 255.0), 0, 255).astype(np.uint8)
+    if params["jpeg_quality"] > 0:
+        ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY,
+                                                        int(params["jpeg_quality"])])  # fmt: skip
+        if ok:
+            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+    return out

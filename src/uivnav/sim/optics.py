@@ -126,3 +126,17 @@ def random_water(rng: np.random.Generator, turbid_max: str = "coastal_7C") -> Wa
         tuple(mix[2]),
         tuple(mix[3]),
     )
+
+
+def randomized_water(rng: np.random.Generator) -> WaterType:
+    """Domain-randomized water: from a clear pool to turbid, with independent per-channel
+    attenuation (any colour cast, not only the Jerlov blue-green), backscatter of its own
+    strength and a random veiling-light colour. Drawn from ``rng`` alone."""
+    clarity = rng.uniform(0.0, 1.0)  # 0: clear pool, 1: turbid
+    base = math.exp(math.log(0.02) + clarity * (math.log(0.6) - math.log(0.02)))
+    beta_d = np.clip(base * np.exp(rng.normal(0.0, 0.6, 3)), 0.005, 2.0)
+    beta_b = np.clip(beta_d * rng.uniform(0.6, 2.5, 3), 0.005, 3.0)
+    k_d = np.clip(beta_d * rng.uniform(0.4, 1.2, 3), 0.0, 2.0)
+    tint = rng.uniform(0.3, 1.0, 3)
+    b_inf = np.clip(tint / tint.max() * rng.uniform(0.02, 0.35), 0.0, 1.0)
+    return WaterType(f"dr_{clarity:.2f}", tuple(beta_d), tuple(beta_b), tuple(b_inf), tuple(k_d))

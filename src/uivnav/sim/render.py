@@ -36,7 +36,7 @@ from uivnav.sim.optics import DEFAULT_WATER, WaterType, water_type
 from uivnav.sim.render_kernel import LUT_STEP_M, _render_kernel
 from uivnav.sim.render_kernel import _encode as _encode  # re-exported: the noise test's entry
 from uivnav.sim.render_kernel import _noise_sums as _noise_sums
-from uivnav.sim.render_scene import LEVEL_CELLS, SUN, build_scene, topdown_image
+from uivnav.sim.render_scene import LEVEL_CELLS, SUN, build_scene, randomize_scene, topdown_image
 from uivnav.sim.vehicle import Pose
 from uivnav.sim.world import SiteMap
 
@@ -96,6 +96,7 @@ class Renderer:
         self._cell_bytes = cells.view(np.uint8).reshape(*cells.shape, -1)
         self._level_cells = np.array(LEVEL_CELLS, np.int64)
         self._sun = SUN.astype(np.float64)
+        self._light_gain = 1.0  # randomize(): linear gain undoing the stored shading's scale
         h = self.camera.height
         self._row_stride = next(k for k in range(int(0.618 * h), 2 * h) if math.gcd(k, h) == 1)
         self.water = water
@@ -129,6 +130,13 @@ class Renderer:
             np.float32,
         )
 
+    def randomize(self, params: dict[str, float]) -> None:
+        """Domain randomization: recolour and relight the scene with ``params`` (from
+        :func:`uivnav.sim.render_scene.draw_scene_randomization`). Never called by default."""
+        sun, gain = randomize_scene(self.scene, params)
+        self._sun = np.ascontiguousarray(sun, np.float64)
+        self._light_gain = float(gain)
+
     def render(self, pose: Pose, rng: np.random.Generator | None = None) -> Frame:
         """Render the camera view at ``pose``; ``rng`` adds sensor noise (None: noise-free)."""
         if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.z, pose.heading, pose.pitch)):
@@ -142,6 +150,8 @@ class Renderer:
             z = rng.normal(size=4)  # the same draws as normal() then normal(size=3)
             gain = 1.0 + self.gain_jitter * (z[0] + 0.3 * z[1:])
             seed, sigma = np.uint64(rng.integers(0, 2**63)), self.noise_sigma
+        if self._light_gain != 1.0:
+            gain = gain * self._light_gain
         sc, site = self.scene, self.site
         params = np.array(
             [sc.fine_m, site.resolution_m, site.obstacle_height_m, sc.max_height, sc.outside_max,
@@ -158,6 +168,46 @@ class Renderer:
                 seed, gain, rgb, depth, seg,
             )  # fmt: skip
         return Frame(rgb, depth, seg)
+
+
+def draw_vehicle_light(rng: np.random.Generator) -> dict[str, float]:
+    """A lamp beside the camera (on in 30 % of draws): power and beam half-width."""
+    on = rng.random() < 0.3
+    return {
+        "lamp_power": float(np.exp(rng.uniform(np.log(1.0), np.log(30.0))) if on else 0.0),
+        "lamp_beam_deg": float(rng.uniform(20.0, 60.0)),
+    }
+
+
+def add_vehicle_light(
+    rgb: np.ndarray, depth: np.ndarray, camera: CameraConfig, water: WaterType, params: dict
+) -> np.ndarray:
+    """``rgb`` (uint8, gamma 2) with the light of a lamp at the camera: the lit surface gets
+    ``power · spot · exp(−2 β_D r) / r²`` more (relative to its light), the water a glow of
+    backscatter along the beam."""
+    power = params["lamp_power"]
+    if power <= 0:
+        return rgb
+    rays = camera.pixel_rays()
+    norm = np.linalg.norm(rays, axis=-1)
+    theta = np.degrees(np.arccos(1.0 / norm))
+    spot = np.exp(-((theta / params["lamp_beam_deg"]) ** 2))[..., None]
+    r = (depth * norm)[..., None]
+    beta_d, beta_b = np.array(water.beta_d), np.array(water.beta_b)
+    hit = (depth < camera.max_range_m * 0.999)[..., None]
+    lin = (rgb.astype(np.float32) / 255.0) ** 2
+    boost = power * spot * np.exp(-2.0 * beta_d * r) / np.maximum(r, 0.3) ** 2
+    b_inf = np.array(water.b_inf)
+    glow = (
+        0.03
+        * power
+        * spot
+        * b_inf
+        / (b_inf.max() + 1e-6)
+        * (1 - np.exp(-beta_b * np.minimum(r, 4.0)))
+    )
+    lin = lin * (1.0 + np.where(hit, boost, 0.0)) + glow
+    return np.clip(np.round(np.sqrt(np.clip(lin, 0, 1)) * 255.0), 0, 255).astype(np.uint8)
 
 
 # --- image files and ``uivnav render`` -------------------------------------------------------

@@ -65,16 +65,19 @@ def _smooth_noise(rng: np.random.Generator, shape, sigma_cells: float) -> np.nda
     return n / (n.std() + 1e-9)
 
 
-def _shading(height: np.ndarray, cell_m: float, periodic: bool) -> np.ndarray:
-    """Lambert shading (1 on flat ground) times a cheap crevice occlusion term."""
+def _shading(
+    height: np.ndarray, cell_m: float, periodic: bool, sun: np.ndarray = SUN, ambient=AMBIENT
+) -> np.ndarray:
+    """Lambert shading (1 on flat ground) times a cheap crevice occlusion term; ``sun`` (unit
+    vector towards the sun) and ``ambient`` default to the renderer's fixed ones."""
     if periodic:
         gy = (np.roll(height, -1, 0) - np.roll(height, 1, 0)) / (2 * cell_m)
         gx = (np.roll(height, -1, 1) - np.roll(height, 1, 1)) / (2 * cell_m)
     else:
         gy, gx = np.gradient(height, cell_m)
     norm = np.sqrt(gx * gx + gy * gy + 1.0)
-    lam = np.maximum(0.0, (-gx * SUN[0] - gy * SUN[1] + SUN[2]) / norm)
-    shade = (AMBIENT + (1 - AMBIENT) * lam) / (AMBIENT + (1 - AMBIENT) * SUN[2])
+    lam = np.maximum(0.0, (-gx * sun[0] - gy * sun[1] + sun[2]) / norm)
+    shade = (ambient + (1 - ambient) * lam) / (ambient + (1 - ambient) * sun[2])
     mode = "wrap" if periodic else "nearest"
     cavity = ndimage.gaussian_filter(height, 0.1 / cell_m, mode=mode) - height
     return (shade * np.clip(1.0 - 3.0 * cavity, 0.5, 1.0)).astype(np.float32)
@@ -264,6 +267,114 @@ def _rgba8(albedo: np.ndarray, shade: np.ndarray) -> np.ndarray:
     """Albedo (…,3) in 0..1 and shading (…) in 0..SHADE_SCALE → uint8 RGBA."""
     out = np.concatenate([albedo, shade[..., None] / SHADE_SCALE], axis=-1)
     return np.ascontiguousarray(np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8))
+
+
+# --- domain randomization (Tobin et al. 2017) -----------------------------------------------
+
+# luminance ranges (mean albedo) of the randomized materials: from dark mud to a bright pool
+# floor, dark to bleached shells, and pillars of any colour
+DR_LUMINANCE = {SAND: (0.05, 0.95), OOI: (0.03, 0.85), OBSTACLE: (0.03, 0.90)}
+DR_CLASS_NAMES = {SAND: "sand", OOI: "ooi", OBSTACLE: "obst"}
+
+
+def _random_colour(rng: np.random.Generator, lum: tuple[float, float]) -> np.ndarray:
+    """An albedo colour: luminance uniform in √ between ``lum`` and a random tint (≤ 0.4)."""
+    level = rng.uniform(math.sqrt(lum[0]), math.sqrt(lum[1])) ** 2
+    tint = rng.normal(size=3)
+    tint -= tint.mean()
+    tint *= rng.uniform(0.0, 0.4) / (np.abs(tint).max() + 1e-9)
+    return level * (1.0 + tint)
+
+
+def draw_scene_randomization(rng: np.random.Generator) -> dict[str, float]:
+    """Parameters of one randomized scene (albedo, texture, sun, caustics, lamps), all drawn
+    from ``rng``; :func:`randomize_scene` applies them. Keys become ``dr_*`` frames.csv columns."""
+    out: dict[str, float] = {}
+    sand = _random_colour(rng, DR_LUMINANCE[SAND])
+    for cls, name in DR_CLASS_NAMES.items():
+        colour = sand
+        if cls != SAND:  # OOI and obstacles stay visible: darker or paler than the sand
+            lo, hi = DR_LUMINANCE[cls]
+            dark, pale = rng.uniform(0.15, 0.6), rng.uniform(1.6, 3.5)
+            paler = rng.random() < 0.5 and sand.mean() * 1.6 <= hi  # room for a paler one
+            if not paler and sand.mean() * 0.6 < lo:  # no room for a darker one
+                paler = True
+            lum = float(np.clip(sand.mean() * (pale if paler else dark), lo, hi))
+            colour = _random_colour(rng, (lum, lum))
+        for c, v in zip("rgb", colour, strict=True):
+            out[f"{name}_{c}"] = float(v)
+        out[f"{name}_contrast"] = float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+    out["blotch_scale_m"] = float(np.exp(rng.uniform(np.log(0.1), np.log(3.0))))
+    out["blotch_amp"] = float(rng.uniform(0.0, 0.5))
+    out["sun_elev_deg"] = float(rng.uniform(25.0, 90.0))
+    out["sun_azim_deg"] = float(rng.uniform(0.0, 360.0))
+    out["ambient"] = float(rng.uniform(0.15, 0.8))
+    out["caustics"] = float(rng.uniform(0.2, 0.9) if rng.random() < 0.5 else 0.0)
+    out["caustic_scale_m"] = float(rng.uniform(0.2, 1.0))
+    out["lamps"] = float(rng.integers(0, 5) if rng.random() < 0.4 else 0)
+    out["lamp_gain"] = float(rng.uniform(0.5, 3.0))
+    out["texture_seed"] = int(rng.integers(1 << 31))  # exact in frames.csv
+    return out
+
+
+def randomize_scene(scene: Scene, params: dict[str, float]) -> tuple[np.ndarray, float]:
+    """Recolour and relight ``scene`` in place with :func:`draw_scene_randomization`'s ``params``.
+
+    Each class's albedo becomes its drawn colour times its own texture raised to the drawn
+    contrast, times large blotches; the top-surface shading is recomputed for the drawn sun and
+    ambient light, with caustics and lamp pools of light. Returns the sun vector (for the
+    kernel's wall lighting) and the linear gain that undoes the shading's storage scaling."""
+    rng = np.random.default_rng(int(params["texture_seed"]))
+    f = scene.fine_m
+    k = max(1, round(scene.site.resolution_m / f))
+    inner = scene.cells[1:-1, 1:-1]
+    height = inner["h"].astype(np.float32)
+    albedo = inner["rgba"][..., :3].astype(np.float32) / 255.0
+    cls_f = np.repeat(np.repeat(scene.classes, k, 0), k, 1)[: height.shape[0], : height.shape[1]]
+    blotch = 1.0 + params["blotch_amp"] * np.tanh(
+        _smooth_noise(rng, height.shape, params["blotch_scale_m"] / f)
+    )
+    tile_albedo = scene.tile_tex[..., :3].astype(np.float32) / 255.0
+
+    def recolour(alb: np.ndarray, name: str, ref: np.ndarray) -> np.ndarray:
+        mean = ref.reshape(-1, 3).mean(0) + 1e-4
+        target = np.array([params[f"{name}_{c}"] for c in "rgb"], np.float32)
+        rel = np.clip(alb / mean, 1e-3, None) ** params[f"{name}_contrast"]
+        return target * rel
+
+    for cls, name in DR_CLASS_NAMES.items():
+        sel = cls_f == cls
+        if sel.any():
+            albedo[sel] = recolour(albedo[sel], name, albedo[sel]) * blotch[sel, None]
+    tile_albedo = recolour(tile_albedo, "sand", tile_albedo)
+    elev, azim = math.radians(params["sun_elev_deg"]), math.radians(params["sun_azim_deg"])
+    sun = np.array([math.cos(elev) * math.cos(azim), math.cos(elev) * math.sin(azim),
+                    math.sin(elev)])  # fmt: skip
+    amb = params["ambient"]
+    shade = _shading(height, f, periodic=False, sun=sun, ambient=amb)
+    tile_shade = _shading(scene.tile_height, f, periodic=True, sun=sun, ambient=amb)
+    light = np.ones(height.shape, np.float32)
+    if params["caustics"] > 0:
+        ridges = np.zeros(height.shape, np.float32)
+        for _ in range(2):
+            n = _smooth_noise(rng, height.shape, params["caustic_scale_m"] / f / 3.0)
+            ridges += np.clip(1.0 - 3.0 * np.abs(n), 0.0, 1.0) ** 2
+        light *= 1.0 + params["caustics"] * (ridges - ridges.mean())
+    if params["lamps"] > 0:
+        jj, ii = np.mgrid[0 : height.shape[0], 0 : height.shape[1]].astype(np.float32) * f
+        for _ in range(int(params["lamps"])):
+            cy, cx = rng.uniform(0, height.shape[0] * f), rng.uniform(0, height.shape[1] * f)
+            rad = rng.uniform(2.0, 8.0)
+            light += params["lamp_gain"] * np.exp(-((jj - cy) ** 2 + (ii - cx) ** 2) / rad**2)
+    shade = shade * np.clip(light, 0.2, None)
+    # stored shading is capped at SHADE_SCALE: scale it down and hand the factor to the camera
+    gain = max(1.0, float(np.percentile(shade, 99.5)) / (0.95 * SHADE_SCALE))
+    rgba = _rgba8(np.clip(albedo, 0.0, 1.0), np.clip(shade / gain, 0.0, SHADE_SCALE))
+    scene.cells["rgba"][...] = np.pad(rgba, ((1, 1), (1, 1), (0, 0)), "edge")
+    scene.tile_tex[...] = _rgba8(
+        np.clip(tile_albedo, 0.0, 1.0), np.clip(tile_shade / gain, 0.0, SHADE_SCALE)
+    )
+    return sun, gain
 
 
 # --- top-down map ----------------------------------------------------------------------------

@@ -51,9 +51,10 @@ class DriftConfig:
     direction drawn per run, a speed factor drawn uniformly in ``1 ± speed_error`` per run, and
     a heading error drawn each period, normal with ``heading_noise_deg`` standard deviation."""
 
+    # water current, m/s (a seeded random direction per run; dead reckoning misses it)
     current_mps: float = 0.0
-    speed_error: float = 0.0
-    heading_noise_deg: float = 0.0
+    speed_error: float = 0.0  # true speed off the nominal by a factor drawn in 1 ± this per run
+    heading_noise_deg: float = 0.0  # standard deviation of each period's heading error, deg
 
     def __post_init__(self) -> None:
         for name, top in (("current_mps", 2.0), ("speed_error", 0.5), ("heading_noise_deg", 45.0)):
@@ -90,16 +91,16 @@ class Drift:
 class VehicleConfig:
     """Speed, control period and limits shared by every method (issue 3: same vehicle for all)."""
 
-    speed_mps: float = 0.5
-    period_s: float = 2.0
-    max_pitch_deg: float = 30.0
-    max_altitude_m: float = 10.0
-    surface_margin_m: float = 0.3
-    substep_m: float = 0.05
+    speed_mps: float = 0.5  # cruise speed, m/s
+    period_s: float = 2.0  # control period (one action each), s
+    max_pitch_deg: float = 30.0  # largest pitch, deg
+    max_altitude_m: float = 10.0  # highest altitude above the seabed, m
+    surface_margin_m: float = 0.3  # closest approach to the surface, m
+    substep_m: float = 0.05  # collision-check step along the path, m
     actions: ActionTable = field(default_factory=ActionTable)
     drift: DriftConfig = field(default_factory=DriftConfig)
-    max_yaw_rate_dps: float = 30.0
-    surge_accel_mps2: float = 0.25
+    max_yaw_rate_dps: float = 30.0  # fastest turn, deg/s
+    surge_accel_mps2: float = 0.25  # surge acceleration and braking, m/s²
 
     def __post_init__(self) -> None:
         for name, top in (("max_yaw_rate_dps", 180.0), ("surge_accel_mps2", 10.0)):

@@ -20,7 +20,7 @@ from uivnav.io.frames import append_frames
 from uivnav.io.labels import append_labels, make_label
 from uivnav.io.layout import write_frame
 
-MODELS = Path(__file__).parents[1] / "src" / "uivnav" / "models"
+MODELS = Path(__file__).parents[2] / "src" / "uivnav" / "models"
 W, H = 32, 24
 FLOATS = st.one_of(
     st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308, 1e-300, -0.0]),
