@@ -3,14 +3,18 @@
 Whole files are written to a temporary file beside and renamed over the target, so a reader sees
 the old file or the new one, never half of one. Append-only tables (frames.csv, labels.csv) are
 appended under an exclusive ``flock`` in one ``write`` and ``fsync``\\ ed, so a crash can at worst
-leave the last line torn.
+leave the last line torn. Whole folders (a dataset, a benchmark's results) are built in a
+temporary folder beside and renamed into place the same way.
 """
 
 from __future__ import annotations
 
 import fcntl
 import os
-from collections.abc import Callable
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +52,39 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
 def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return write_bytes(path, text.encode("utf-8"))
+
+
+@contextmanager
+def atomic_folder(path: str | Path, replace: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path`` to build it in; move it into place on success.
+
+    A reader sees the old folder (or none) or the finished one, never half of one. On an
+    exception the temporary folder is removed and ``path`` is left as it was. An existing
+    ``path`` must be an empty folder, unless ``replace``: then the old folder is moved aside and
+    removed once the new one is in place.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+        tmp.chmod(0o755)  # mkdtemp makes it private; the result is an ordinary folder
+    except OSError as exc:
+        msg = f"cannot write the output folder {str(path)!r} ({exc.strerror})"
+        raise UivnavError(msg) from None
+    old = None
+    try:
+        yield tmp
+        if path.exists() and replace:
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            os.replace(path, old / path.name)
+        elif path.exists():
+            path.rmdir()
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def append_locked(

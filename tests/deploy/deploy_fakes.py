@@ -1,15 +1,22 @@
-"""Test helpers for deploy: free loopback ports, fake frame sources / navigators / vehicles."""
+"""Test helpers for deploy: free loopback ports, fake frame sources / navigators / vehicles, a
+sim-vehicle on loopback and a ROS 2 test node."""
 
+import contextlib
 import math
 import socket
 import threading
 import time
 
 import numpy as np
+import pytest
 
 from uivnav.actions import Action
+from uivnav.deploy.sim_vehicle import SimVehicle, SimVehicleConfig
 from uivnav.deploy.sources import FrameSource
 from uivnav.deploy.vehicle import DryRunVehicle, VehicleStatus
+from uivnav.sim.camera import CameraConfig
+
+CAM = CameraConfig(width=32, height=24)  # the emulator's camera in these tests
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:
@@ -112,6 +119,45 @@ class Events:
 
     def text(self):
         return "\n".join(m for _, _, m in self.events)
+
+
+@contextlib.contextmanager
+def loopback_sim(site, gcs_port: int, **options):
+    """A running sim-vehicle with camera ``CAM`` served on a free port, sending MAVLink to
+    ``gcs_port`` on loopback (kept as ``sim.gcs_port``); ``options`` are further config fields."""
+    cfg = SimVehicleConfig(
+        connection=f"udpout:127.0.0.1:{gcs_port}", frame_port=0, camera=CAM, **options
+    )
+    with SimVehicle(site, cfg) as sim:
+        sim.gcs_port = gcs_port
+        yield sim
+
+
+def ros2_marks() -> list:
+    """``pytestmark`` of a ROS 2 test module: marked ``ros2``, skipped without the ros2 extra, and
+    on loopback in a private domain (conftest's ``loopback_ros``)."""
+    from uivnav.deploy.ros2_msgs import ros2_import_error
+
+    reason = ros2_import_error()
+    return [
+        pytest.mark.ros2,
+        pytest.mark.skipif(reason is not None, reason=str(reason)),
+        pytest.mark.usefixtures("loopback_ros"),
+    ]
+
+
+@contextlib.contextmanager
+def ros2_tester(name: str):
+    """Yield ``(node, ctx)``: a test node ``name`` in a private rclpy context, shut down after."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield rclpy.create_node(name, context=ctx), ctx
+    finally:
+        ctx.try_shutdown()
 
 
 def feed_frames(node, ctx, topic: str, node_thread, timeout_s: float = 10.0):

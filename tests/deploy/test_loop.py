@@ -196,7 +196,14 @@ def test_recording_holds_every_tick_ir_and_pwm(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"rate_hz": 0}, {"frame_timeout_s": -1}, {"grace_s": 100}, {"max_ticks": 0}]
+    "kwargs",
+    [
+        {"rate_hz": 0},
+        {"frame_timeout_s": -1},
+        {"grace_s": 100},
+        {"max_ticks": 0},
+        {"survey_box_m": (10.0, 0.0, -10.0, 20.0)},
+    ],
 )
 def test_bad_loop_config(kwargs):
     with pytest.raises(UivnavError):

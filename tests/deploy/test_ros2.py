@@ -1,24 +1,15 @@
 """The ROS 2 node on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a private domain)."""
 
 import json
-import os
 import threading
 
 import numpy as np
 import pytest
-from deploy_fakes import FakeNavigator, feed_frames
+from deploy_fakes import FakeNavigator, feed_frames, ros2_marks, ros2_tester
 
 from uivnav.actions import Action
-from uivnav.deploy.ros2_msgs import ros2_import_error
 
-REASON = ros2_import_error()
-pytestmark = [pytest.mark.ros2, pytest.mark.skipif(REASON is not None, reason=str(REASON))]
-
-
-@pytest.fixture(autouse=True)
-def loopback_ros(monkeypatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+pytestmark = ros2_marks()
 
 
 def test_image_conversions():
@@ -40,9 +31,7 @@ def test_image_conversions():
 
 
 def test_node_takes_frames_and_publishes_actions_ir_status():
-    import rclpy
     from geometry_msgs.msg import Twist
-    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import Image
     from std_msgs.msg import String, UInt8MultiArray
 
@@ -54,11 +43,7 @@ def test_node_takes_frames_and_publishes_actions_ir_status():
     cfg = Ros2Config(image_topic="/test_cam", loop=loop)
     result = {}
     node_thread = threading.Thread(target=lambda: result.update(summary=run_ros2(cfg, nav)))
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = rclpy.create_node("tester", context=ctx)
+    with ros2_tester("tester") as (node, ctx):
         got = {"action": [], "cmd_vel": [], "ir": [], "status": []}
         node.create_subscription(UInt8MultiArray, "/uivnav/action", got["action"].append, 10)
         node.create_subscription(Twist, "/uivnav/cmd_vel", got["cmd_vel"].append, 10)
@@ -67,8 +52,6 @@ def test_node_takes_frames_and_publishes_actions_ir_status():
         ex = feed_frames(node, ctx, "/test_cam", node_thread)
         for _ in range(10):
             ex.spin_once(timeout_sec=0.02)
-    finally:
-        ctx.try_shutdown()
     assert result["summary"].reason == "done"
     assert len(got["action"]) >= 3
     assert list(got["action"][0].data) == [0, 5]

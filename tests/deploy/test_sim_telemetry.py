@@ -6,7 +6,7 @@ import threading
 import time
 
 import pytest
-from deploy_fakes import Events
+from deploy_fakes import CAM, Events, loopback_sim
 
 from uivnav.deploy.loop import DeployLoop, HoldNavigator, LoopConfig
 from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
@@ -19,22 +19,11 @@ from uivnav.deploy.sim_vehicle import (
 )
 from uivnav.deploy.sources import SimFrameSource
 from uivnav.errors import UivnavError
-from uivnav.sim.camera import CameraConfig
-
-CAM = CameraConfig(width=32, height=24)
 
 
 @pytest.fixture
 def sim(half_ooi_site, udp_port):
-    cfg = SimVehicleConfig(
-        connection=f"udpout:127.0.0.1:{udp_port}",
-        frame_port=0,
-        camera=CAM,
-        time_scale=5.0,
-        pilot_timeout_s=0.5,
-    )
-    with SimVehicle(half_ooi_site, cfg) as s:
-        s.gcs_port = udp_port
+    with loopback_sim(half_ooi_site, udp_port, time_scale=5.0, pilot_timeout_s=0.5) as s:
         yield s
 
 

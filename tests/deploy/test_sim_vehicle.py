@@ -7,19 +7,17 @@ import time
 
 import numpy as np
 import pytest
-from deploy_fakes import Events
+from deploy_fakes import CAM, Events, loopback_sim
 
 from uivnav.actions import HOLD, Action
 from uivnav.deploy.loop import DeployLoop, LoopConfig
 from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
 from uivnav.deploy.sim_vehicle import SimVehicle, SimVehicleConfig, ned_yaw
 from uivnav.deploy.sources import SimFrameSource
-from uivnav.sim.camera import CameraConfig
 from uivnav.sim.metrics import MetricsAccumulator
 from uivnav.sim.vehicle import VehicleConfig, start_pose, step
 
 SCALE = 5.0  # sim seconds per wall second: one 2 s control period every 0.4 s
-CAM = CameraConfig(width=32, height=24)
 
 
 class TurnThenStraight:
@@ -39,15 +37,7 @@ class TurnThenStraight:
 
 @pytest.fixture
 def sim(half_ooi_site, udp_port):
-    cfg = SimVehicleConfig(
-        connection=f"udpout:127.0.0.1:{udp_port}",
-        frame_port=0,
-        camera=CAM,
-        camera_fps=10.0,
-        time_scale=SCALE,
-    )
-    with SimVehicle(half_ooi_site, cfg) as s:
-        s.gcs_port = udp_port
+    with loopback_sim(half_ooi_site, udp_port, camera_fps=10.0, time_scale=SCALE) as s:
         yield s
 
 

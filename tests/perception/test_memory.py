@@ -113,7 +113,16 @@ def test_no_attitude_warns_once_and_falls_back_to_the_commanded_heading(caplog):
 
 
 @pytest.mark.parametrize(
-    "bad", [{"cell_m": 0.0}, {"step_m": float("nan")}, {"recent_periods": 0}, {"extent_m": 1e9}]
+    "bad",
+    [
+        {"cell_m": 0.0},
+        {"step_m": float("nan")},
+        {"recent_periods": 0},
+        {"extent_m": 1e9},
+        {"survey_box_m": (5.0, -5.0, -5.0, 5.0)},  # west of east
+        {"survey_box_m": (-5.0, -5.0, 5.0, float("nan"))},
+        {"survey_box_m": (-5.0, -5.0, 500.0, 5.0)},  # beyond the grid
+    ],
 )
 def test_bad_memory_settings_are_refused(bad):
     with pytest.raises(UivnavError, match="memory"):
@@ -228,3 +237,56 @@ def test_what_stands_out_of_the_seabed_is_an_obstacle_even_unsegmented():
     wall[:15, 15:25] = 4.0  # a pillar 4 m ahead in the upper middle of the view
     memory.observe(wall, sand, Attitude(0.0))
     assert memory.obstacle_near and memory._obst.any()
+
+
+def fly_itself(memory: SurveyMemory, depth, seg, periods: int) -> list[tuple[float, float]]:
+    """The memory steering a vehicle that turns as commanded, its compass reported as ATTITUDE."""
+    heading, track = 0.0, []
+    for _ in range(periods):
+        memory.observe(depth, seg, Attitude(heading))
+        action = memory.search(HOLD)
+        memory.command(action)
+        heading += memory.dr.actions.yaw_change_rad(action.yaw_class)
+        track.append((memory.dr.x, memory.dr.y))
+    return track
+
+
+def test_a_survey_box_keeps_the_search_inside_and_images_all_of_it():
+    box = (-6.0, -10.0, 24.0, 10.0)  # 30 × 20 m, the launch point near its west edge
+    memory = SurveyMemory(MemoryConfig(survey_box_m=box), camera=CAMERA)
+    depth = flat_depth(3.0)
+    track = np.array(fly_itself(memory, depth, np.zeros(depth.shape, np.uint8), 250))
+    x, y = track[:, 0], track[:, 1]
+    # inside but for the turns (also after the whole area is imaged, when it flies straight on
+    # until the search turns it back)
+    turning = 8.0  # a U-turn at 45° a period drifts about 3 m on
+    assert x.min() > box[0] - turning and x.max() < box[2] + turning
+    assert y.min() > box[1] - turning and y.max() < box[3] + turning
+    assert memory.grid()[memory.area].all()  # every cell of the area imaged
+    spiral = SurveyMemory(camera=CAMERA)  # without the box the same search spirals beyond it
+    far = np.array(fly_itself(spiral, depth, np.zeros(depth.shape, np.uint8), 250))
+    assert np.abs(far[:, 1]).max() > box[3] + turning
+
+
+def test_without_attitude_the_survey_box_is_dropped():
+    memory = SurveyMemory(MemoryConfig(survey_box_m=(-10.0, -10.0, 10.0, 10.0)), camera=CAMERA)
+    memory.observe(flat_depth(3.0), np.zeros((30, 40), np.uint8), Attitude(0.0))
+    assert memory.area is not None
+    memory.command(HOLD)
+    memory.observe(flat_depth(3.0), np.zeros((30, 40), np.uint8))  # no ATTITUDE this period
+    assert memory.area is None  # the frame is no longer a compass one
+    memory.reset()
+    assert memory.area is not None
+
+
+def test_a_survey_box_search_never_orbits_seabed_it_cannot_image():
+    """Launched near the box's south edge over sand, the search once orbited a never-imaged
+    patch beside the vehicle (a target that near stays out of a forward camera's view); it must
+    sweep the box instead."""
+    camera = CameraConfig()  # the full-size camera: its footprint starts metres ahead
+    memory = SurveyMemory(MemoryConfig(survey_box_m=(-13.0, -3.0, 47.0, 37.0)), camera=camera)
+    depth = flat_depth(4.0, camera=camera)
+    track = np.array(fly_itself(memory, depth, np.zeros(depth.shape, np.uint8), 200))
+    squares = {(int(x // 4), int(y // 4)) for x, y in track}  # 4 m squares visited
+    assert len(squares) >= 40  # an orbit visits about 8
+    assert memory.grid()[memory.area].mean() > 0.5

@@ -49,3 +49,23 @@ def test_a_controller_handed_a_poisoned_true_pose_acts_the_same():
     np.testing.assert_array_equal(clean.actions, poisoned.actions)
     assert clean.steps >= 12
     assert poisoned_controller.inner.navigator.memory.imaged_cells > 0  # the memory was in use
+
+
+def test_uivnav_area_keeps_to_the_sites_boundary_as_its_survey_box():
+    site = _site()  # 24 × 16 m, the start 3 m from the west edge, 8 m from the south
+    controller = METHODS["uivnav-area"].build(
+        MethodContext(site, CameraConfig(), VehicleConfig(), 0)
+    )
+    run = fly(site, controller, budget_m=6.0, seed=1)
+    memory = controller.navigator.memory
+    assert memory.config.survey_box_m == (-3.0, -8.0, 21.0, 8.0)
+    assert memory.area.sum() == (24 * 2) * (16 * 2)  # 0.5 m cells
+    assert run.steps >= 4 and memory.imaged_cells > 0
+
+
+def test_deploys_navigator_takes_the_survey_box():
+    from uivnav.deploy.loop import make_navigator
+
+    box = (-5.0, -5.0, 40.0, 30.0)
+    assert make_navigator("default", 2.0, box).memory.config.survey_box_m == box
+    assert make_navigator("default", 2.0).memory.config.survey_box_m is None

@@ -92,7 +92,8 @@ def _ros2(args) -> int:
     from uivnav.deploy.ros2_node import run_ros2
 
     cfg = replace(args.node, ros_args=args.ros_args)
-    return _exit(run_ros2(cfg, make_navigator(args.navigator, cfg.loop.period_s)))
+    navigator = make_navigator(args.navigator, cfg.loop.period_s, cfg.loop.survey_box_m)
+    return _exit(run_ros2(cfg, navigator))
 
 
 def _sim_config():

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
-from uivnav.cli.fieldhelp import field_help
 from uivnav.errors import UivnavError
 
 _UNSET: Any = object()
@@ -187,10 +186,8 @@ def _fields(info, overrides: Overrides, fixed: dict) -> tuple[Any, list[tuple[An
         changes: dict[str, Any] = {"type": Annotated[(ftype, *markers)] if markers else ftype}
         if opt.default is not _UNSET:
             changes["default"] = opt.default
-        own = f.helptext() if callable(f.helptext) else f.helptext
-        helptext = opt.help or own or field_help(info.type, f.name)
-        if helptext != own:
-            changes["helptext"] = helptext
+        if opt.help:  # instead of the field's comment or docstring
+            changes["helptext"] = opt.help
         out.append((dataclasses.replace(f, **changes), opt))
     return spec, out
 

@@ -65,21 +65,29 @@ class HoldNavigator:
 class LoopConfig:
     """Rate, failsafe timeouts and run limits. ``rate_hz`` defaults to the paper's 0.5 Hz."""
 
-    rate_hz: float = 0.5
-    frame_timeout_s: float = 0.5
-    heartbeat_timeout_s: float = 3.0
-    grace_s: float = 3.0
-    first_frame_timeout_s: float = 10.0
-    poll_hz: float = 20.0
+    rate_hz: float = 0.5  # control rate in Hz (paper: 0.5)
+    frame_timeout_s: float = 0.5  # stale-frame failsafe, s
+    heartbeat_timeout_s: float = 3.0  # lost-link failsafe, s
+    grace_s: float = 3.0  # neutral → disarm delay, s
+    first_frame_timeout_s: float = 10.0  # wait for the first frame, s
+    poll_hz: float = 20.0  # frame-source polling rate, Hz
+    # frame size W H the policy expects (default: the policy's)
     frame_size: tuple[int, int] | None = None
-    resize: bool = False
-    mode: str | None = "ALT_HOLD"
-    dry_run: bool = False
-    max_ticks: int | None = None
-    duration_s: float | None = None
+    resize: bool = False  # centre-crop + resize frames of another size
+    mode: str | None = "ALT_HOLD"  # ArduSub mode set before arming
+    dry_run: bool = False  # connect, but never arm or send
+    max_ticks: int | None = None  # stop after N control ticks
+    duration_s: float | None = None  # stop after S seconds
     pwm: PwmConfig = field(default_factory=PwmConfig)
+    # the planned survey area the memory's search keeps to: WEST SOUTH EAST NORTH edges, metres
+    # east and north of the launch point (docs/memory.md); None: no area, the search spirals
+    survey_box_m: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.survey_box_m is not None:
+            from uivnav.perception.memory import MemoryConfig
+
+            MemoryConfig(survey_box_m=self.survey_box_m)
         if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 100):
             raise UivnavError(f"rate must be in (0, 100] Hz, got {self.rate_hz!r}")
         for name in ("frame_timeout_s", "heartbeat_timeout_s", "first_frame_timeout_s"):
@@ -542,13 +550,19 @@ NAVIGATORS = ("default", "hold")
 class DeployConfig:
     """``uivnav deploy``: frame source and vehicle specs, navigator, recording, loop settings."""
 
+    # sim:HOST:PORT | folder:DIR | blueos[:PORT] | ros2:/topic | device index | video file |
+    # stream URL
     source: str
+    # mavlink:CONNECTION (BlueOS: mavlink:udpin:0.0.0.0:14550; serial:
+    # mavlink:/dev/ttyACM0[,BAUD]) or dry-run
     vehicle: str = "dry-run"
+    # default: the shipped Navigator; hold: constant straight-and-level, for testing the link
+    # only (it does not navigate)
     navigator: str = "default"
-    record: str | None = None
-    record_camera: bool = True
-    status_line: bool = True
-    connect_timeout_s: float = 10.0
+    record: str | None = None  # MCAP recording of IR, actions, PWM
+    record_camera: bool = True  # record the RGB frames too (--no-camera-record: IR only)
+    status_line: bool = True  # a status line per tick on stderr
+    connect_timeout_s: float = 10.0  # heartbeat wait, s
     loop: LoopConfig = field(default_factory=LoopConfig)
     sonar: str | None = None  # udp:HOST:PORT or serial:DEVICE[:BAUD] (uivnav.deploy.ping)
 
@@ -583,10 +597,10 @@ def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 
     raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
 
 
-def make_navigator(name: str, period_s: float = 2.0):
+def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None):
     """``default``: the shipped Navigator with its survey memory (dead-reckoning one period of
-    ``period_s`` at the nominal cruise speed a tick) and safety layer; ``hold``:
-    :class:`HoldNavigator` (testing only)."""
+    ``period_s`` at the nominal cruise speed a tick, keeping to ``survey_box_m`` when given) and
+    safety layer; ``hold``: :class:`HoldNavigator` (testing only)."""
     if name == "hold":
         return HoldNavigator()
     if name == "default":
@@ -597,7 +611,9 @@ def make_navigator(name: str, period_s: float = 2.0):
         from uivnav.perception.memory import CRUISE_MPS, MemoryConfig, SurveyMemory
         from uivnav.policy.shield import Shield
 
-        memory = SurveyMemory(MemoryConfig(step_m=CRUISE_MPS * period_s, period_s=period_s))
+        memory = SurveyMemory(
+            MemoryConfig(step_m=CRUISE_MPS * period_s, period_s=period_s, survey_box_m=survey_box_m)
+        )
         return Navigator.default(memory=memory, shield=Shield())  # + the safety layer
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
@@ -611,7 +627,7 @@ def deploy(cfg: DeployConfig) -> RunSummary:
 
     source = make_source(cfg.source, fps=cfg.loop.rate_hz)
     vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
-    navigator = make_navigator(cfg.navigator, cfg.loop.period_s)
+    navigator = make_navigator(cfg.navigator, cfg.loop.period_s, cfg.loop.survey_box_m)
     with ExitStack() as stack:
         observers: list = [StatusLine()] if cfg.status_line else []
         if cfg.record:

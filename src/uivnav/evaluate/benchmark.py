@@ -37,8 +37,6 @@ import importlib
 import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -46,8 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
+from uivnav.files import atomic_folder
 from uivnav.parallel.tasks import RayConfig
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.vehicle import VehicleConfig
@@ -193,6 +192,15 @@ register_method(
 )
 register_method(
     MethodSpec(
+        "uivnav-area",
+        "uivnav given the survey area (the site's boundary, as BCD is; deploy --survey-box-m)",
+        "uivnav.policy.controllers:area_controller",
+        check="uivnav.policy.controllers:check_shipped_models",
+        in_default=False,
+    )
+)
+register_method(
+    MethodSpec(
         "uivnav-paper",
         "ablation: the paper's method alone, trained nets → IR → trained policy, no memory",
         "uivnav.policy.controllers:paper_controller",
@@ -268,10 +276,8 @@ class BenchmarkConfig:
                 raise UivnavError(f"{name} must be an integer in 0..1000, got {value!r}")
         if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
             raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")
-        if self.budget_m is not None and not (math.isfinite(self.budget_m) and self.budget_m > 0):
-            raise UivnavError(
-                f"budget_m must be a positive number of metres, got {self.budget_m!r}"
-            )
+        if self.budget_m is not None:
+            require_positive(self.budget_m, "budget_m", "metres")
         if not isinstance(self.workers, int) or not 1 <= self.workers <= 64:
             raise UivnavError(f"workers must be an integer in 1..64, got {self.workers!r}")
         if not self.usable_range_m > 0:
@@ -375,8 +381,8 @@ def _resolve_methods(cfg: BenchmarkConfig) -> list[MethodSpec]:
     return specs
 
 
-def _prepare_out(out: Path) -> Path:
-    """Check ``out`` can be (re)placed and make the temporary folder beside it."""
+def _check_out(out: Path) -> None:
+    """Refuse an ``out`` that is not a folder, or is not empty and holds no previous result."""
     if out.exists():
         if not out.is_dir():
             raise UivnavError(f"output folder {str(out)!r} exists and is not a folder")
@@ -385,13 +391,6 @@ def _prepare_out(out: Path) -> Path:
                 f"output folder {str(out)!r} is not empty and holds no benchmark results; "
                 "choose another --out"
             )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-        tmp.chmod(0o755)
-        return tmp
-    except OSError as exc:
-        raise UivnavError(f"cannot write the output folder {str(out)!r} ({exc.strerror})") from None
 
 
 # --- running ------------------------------------------------------------------------------------
@@ -558,8 +557,8 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
     sites = _resolve_sites(cfg)
     specs = _resolve_methods(cfg)
     out = Path(cfg.out)
-    tmp = _prepare_out(out)
-    try:
+    _check_out(out)
+    with atomic_folder(out, replace=True) as tmp:
         results = _run_all(_tasks(cfg, sites, specs), cfg.workers, cfg.progress, cfg.ray)
         order = {s.name: i for i, (s, _) in enumerate(sites)}
         rank = {s.name: i for i, s in enumerate(specs)}
@@ -569,10 +568,6 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
         rows = [r["row"] for r in results]
         summary = summarise(rows, sites, specs, cfg)
         _write(tmp, results, rows, summary, sites, specs, cfg)
-        _swap_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return summary
 
 
@@ -628,14 +623,3 @@ def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig
     plot_bars(summary, [s.name for s in specs], tmp / "bars.png")
     plot_coverage(summary, results, [s.name for s in specs], tmp / "coverage.png")
     write_report(tmp / "report.md", summary, [s.name for s in specs], figures, cfg)
-
-
-def _swap_into_place(tmp: Path, out: Path) -> None:
-    """Replace ``out`` with the finished ``tmp`` (an old result folder is removed)."""
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-        os.replace(out, old / out.name)
-    os.replace(tmp, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

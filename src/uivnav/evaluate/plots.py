@@ -24,8 +24,9 @@ METHOD_COLOURS = {
     "uivnav-gt-ir": "#9467bd",
     "bcd-full": "#aec7e8",
     "uivnav-paper": "#ff9896",
+    "uivnav-area": "#17becf",
 }
-_SPARE = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+_SPARE = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22")
 _ENDED_BADLY = ("collision", "lost")
 REFERENCE_METHODS = ("bcd-full",)  # not held to the budget: drawn dashed
 # The top-down map's colours for the class key (the flat fallback map uses them too).

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -35,7 +34,7 @@ from pathlib import Path
 
 from uivnav.errors import UivnavError
 from uivnav.evaluate.stages import Stage, run_stages
-from uivnav.files import write_text
+from uivnav.files import atomic_folder, write_text
 from uivnav.parallel.tasks import RayConfig, connect
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -129,16 +128,16 @@ class ReproduceConfig:
     """``uivnav reproduce --profile tiny|quick|quick_dr|paper --out DIR [--device cpu|cuda]
     [--ship]``."""
 
-    out: str = "runs/reproduce"
-    profile: str = "quick"
-    device: str = "cpu"
-    seed: int = 0
+    out: str = "runs/reproduce"  # output folder
+    profile: str = "quick"  # tiny | quick | quick_dr | paper
+    device: str = "cpu"  # cpu | cuda
+    seed: int = 0  # seed of every stage
     threads: int | None = None  # torch threads (None: torch's default)
     bf16: bool = True  # bfloat16 autocast for CPU training (about 2× faster here)
-    ship: bool = False
+    ship: bool = False  # copy the models into the package
     tanks: bool = False  # also train the policy in walled tanks (made wall collisions more common)
-    models_dir: str = str(MODELS_DIR)
-    progress: bool = True
+    models_dir: str = str(MODELS_DIR)  # where --ship copies the models
+    progress: bool = True  # progress bar on stderr
     command: str = ""
     ray: RayConfig | None = None  # datasets, DAgger and benchmark as Ray tasks (same results)
     sizes: Profile = field(init=False)
@@ -175,10 +174,8 @@ def sha256(path: Path) -> str:
 
 def _copy_dataset(src: Path, dst: Path) -> None:
     """A private copy of a dataset folder (DAgger appends to it)."""
-    tmp = dst.with_name(dst.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_folder(dst) as tmp:
+        shutil.copytree(src, tmp, dirs_exist_ok=True)
 
 
 def build_stages(cfg: ReproduceConfig) -> list[Stage]:
@@ -367,18 +364,10 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
 
 def ship(models: Path, dest: Path) -> None:
     """Replace the package's shipped models with a reproduction's ``models`` folder."""
-    tmp = dest.with_name(dest.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for f in models.iterdir():
-        if f.suffix == ".onnx" or f.name == "manifest.json":
-            shutil.copyfile(f, tmp / f.name)
-    old = dest.with_name(dest.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    if dest.exists():
-        os.replace(dest, old)
-    os.replace(tmp, dest)  # the package holds either the old or the new set, never a mix
-    shutil.rmtree(old, ignore_errors=True)
+    with atomic_folder(dest, replace=True) as tmp:  # the package holds the old or the new set
+        for f in models.iterdir():
+            if f.suffix == ".onnx" or f.name == "manifest.json":
+                shutil.copyfile(f, tmp / f.name)
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:

@@ -86,21 +86,21 @@ SIDE_RAY_M = 0.1  # half-width of the rays that measure a side's free range
 class ExpertConfig:
     """How the expert scores candidates (see the module docstring)."""
 
-    target_altitude_m: float = 5.0
-    step_m: float = 1.0
-    look_ahead_m: float = 14.0
-    turn_steps: int = 3
-    swath_m: float = 1.0
-    range_scale_m: float = 25.0
-    danger_m: float = 7.0
-    corridor_m: float = 1.5
-    clearance_m: float = 1.5
-    min_ooi_m2: float = 0.5
-    straight_margin: float = 0.1
-    search: str = "left"
-    max_pitch_deg: float = 20.0
-    climb_steps: float = 3.0
-    pixel_stride: int = 2
+    target_altitude_m: float = 5.0  # survey altitude, m
+    step_m: float = 1.0  # path length per control period, m
+    look_ahead_m: float = 14.0  # how far each candidate path is judged, m
+    turn_steps: int = 3  # periods a candidate path keeps its turn
+    swath_m: float = 1.0  # σ of an OOI pixel's weight by its distance from the path, m
+    range_scale_m: float = 25.0  # distance discount of OOI along the path, m
+    danger_m: float = 7.0  # paths blocked closer than this are out, m
+    corridor_m: float = 1.5  # half-width of the corridor an obstacle blocks, m
+    clearance_m: float = 1.5  # obstacles higher than altitude − this block a path, m
+    min_ooi_m2: float = 0.5  # less OOI area in view than this: search, m²
+    straight_margin: float = 0.1  # near-tie margin within which the smaller turn wins
+    search: str = "left"  # with no OOI in view: left | right (sweep) | straight
+    max_pitch_deg: float = 20.0  # largest target pitch, deg
+    climb_steps: float = 3.0  # periods to regain the survey altitude
+    pixel_stride: int = 2  # use every n-th pixel of the frame
     confined: bool = True  # slow, stop and turn in place before walls (False: cruise only)
     period_s: float = 2.0  # control period (s): step_m / period_s is the cruise speed
     surge_accel_mps2: float = 0.25  # the vehicle's surge acceleration (braking distance)
@@ -517,12 +517,13 @@ class AutolabelConfig:
     estimates it from the seabed.
     """
 
-    dataset: str = "data/perception"
+    dataset: str = "data/perception"  # the dataset folder
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    # take the pitch from frames.csv pitch_deg (--no-attitude: estimate it from the seabed)
     use_attitude: bool = True
-    batch: int = 64
-    progress: bool = True
+    batch: int = 64  # frames labelled per batch
+    progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
         if not 1 <= self.batch <= 100000:

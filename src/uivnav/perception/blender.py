@@ -22,15 +22,13 @@ an interrupted run leaves nothing half-written at ``out``.
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from uivnav.errors import UivnavError
+from uivnav.files import atomic_folder
 from uivnav.io.frames import append_frames
 from uivnav.io.images import read_rgb
 from uivnav.io.layout import make_folders, write_frame
@@ -386,9 +384,7 @@ def render_blender(cfg: BlenderConfig) -> Path:
     out = Path(cfg.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UivnavError(f"{out} exists and is not empty; give a new --out")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_folder(out) as tmp:
         make_folders(tmp)
         png = tmp / ".render.png"
         bar = tqdm(total=cfg.scenes * cfg.frames, desc="Blender frames", disable=not cfg.progress)
@@ -411,12 +407,6 @@ def render_blender(cfg: BlenderConfig) -> Path:
             append_frames(tmp, rows)
         bar.close()
         png.unlink(missing_ok=True)
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

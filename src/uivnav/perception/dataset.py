@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.files import save_png
 from uivnav.io.frames import FRAMES_CSV, WATER_FIELDS, append_frames, read_frames
 from uivnav.io.images import read_depth, read_rgb, read_seg
@@ -35,20 +35,20 @@ class DatasetConfig:
     """``uivnav dataset``: ``sites`` procedural reefs and ``tanks`` walled test tanks (after
     the reefs) × ``frames`` frames per site, into ``out``."""
 
-    out: str = "data/perception"
-    sites: int = 20
-    tanks: int = 0
+    out: str = "data/perception"  # dataset folder
+    sites: int = 20  # procedural sites
+    tanks: int = 0  # walled test tanks (12–30 m across, after the sites)
     frames: int = 50  # per site
-    ooi: str = "oyster"
-    seed: int = 0
-    width: int = 160
-    height: int = 120
-    site_size_m: tuple[float, float] = (40.0, 30.0)
-    altitude_m: tuple[float, float] = (2.0, 8.0)
-    max_pitch_deg: float = 15.0
-    step_m: tuple[float, float] = (0.5, 1.5)
+    ooi: str = "oyster"  # OOI kind: oyster | rock
+    seed: int = 0  # site and frame seed
+    width: int = 160  # image width, px
+    height: int = 120  # image height, px
+    site_size_m: tuple[float, float] = (40.0, 30.0)  # site size W,H, m
+    altitude_m: tuple[float, float] = (2.0, 8.0)  # survey altitude range, m
+    max_pitch_deg: float = 15.0  # largest camera pitch, deg
+    step_m: tuple[float, float] = (0.5, 1.5)  # step range of the random survey walk, m
     clearance_m: float = 1.0  # horizontal distance kept from obstacles
-    progress: bool = True
+    progress: bool = True  # progress bar on stderr
     ray: RayConfig | None = None  # render each site as a Ray task there (docs/scale-out.md)
     # domain randomization (Tobin et al. 2017): materials, light, water and camera drawn per
     # site and frame, recorded in frames.csv as dr_* columns; off = the benchmark's rendering
@@ -480,8 +480,8 @@ def write_ir(
     None uses the ground-truth depth and seg. ``max_depth_m``/``cmap`` default to the
     perception source's (ground truth: the dataset's max range and the default colormap).
     """
-    if max_depth_m is not None and not (math.isfinite(max_depth_m) and max_depth_m > 0):
-        raise UivnavError(f"max_depth_m must be a positive number of metres, got {max_depth_m!r}")
+    if max_depth_m is not None:
+        require_positive(max_depth_m, "max_depth_m", "metres")
     ds = FrameDataset(root)
     if perception is not None:
         max_depth_m = max_depth_m or perception.max_depth_m

@@ -18,9 +18,6 @@ temporary sibling folder and renamed when complete: an error leaves nothing at `
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +26,7 @@ import cv2
 import numpy as np
 
 from uivnav.errors import UivnavError
-from uivnav.files import save_png
+from uivnav.files import atomic_folder, save_png
 from uivnav.io.frames import append_frames
 from uivnav.io.images import decode_png
 from uivnav.io.layout import frame_path, make_folders
@@ -185,9 +182,7 @@ def import_footage(cfg: FootageConfig) -> tuple[Path, int]:
         frames = ((n, rgb, None) for n, rgb in _video_frames(cfg))
     else:
         frames = _image_frames(cfg)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_folder(out) as tmp:
         make_folders(tmp, ("rgb", "seg") if cfg.masks else ("rgb",))
         rows = []
         for fid, (source, rgb, mask) in enumerate(frames):
@@ -210,10 +205,4 @@ def import_footage(cfg: FootageConfig) -> tuple[Path, int]:
                 }
             )
         append_frames(tmp, rows)
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out, len(rows)

@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 from uivnav.perception.onnx_io import read_metadata, session
 
@@ -316,8 +315,7 @@ def evaluate_perception(
     from uivnav.perception.dataset import FrameDataset
     from uivnav.perception.train import DepthMetrics, SegMetrics
 
-    if not (math.isfinite(usable_range_m) and usable_range_m > 0):
-        raise UivnavError(f"usable range must be a positive number of metres, got {usable_range_m}")
+    require_positive(usable_range_m, "usable range", "metres")
     ds = FrameDataset(dataset)
     if not ds.has("seg"):
         raise UivnavError(

@@ -40,6 +40,11 @@ simulator's true pose:
   track already flown (the water was crossed; a depth net smears an obstacle's edges into the
   water before it) and, with no turn clear, takes the one with the longest clear run. Pitch
   stays the policy's.
+* **A planned survey area** (``survey_box_m``: what BCD is given too, never the OOI) replaces
+  the spiral: with no frontier left the search heads for the cheapest never-imaged cell of the
+  area (with all of it imaged, back into it when outside). OOI outside the box still counts:
+  the box drifts with the dead reckoning, the reef in view does not. The box lies in the
+  compass frame, so a run that misses ATTITUDE drops it.
 
 :meth:`SurveyMemory.observe` returns, for one frame, the OOI pixels whose seabed point is seen.
 The Navigator draws those as background in the IR (see :func:`uivnav.perception.ir.segdepth`
@@ -53,9 +58,10 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy import ndimage
 
 from uivnav.actions import Action, ActionTable
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.vehicle import VehicleConfig, surge_profile
@@ -73,7 +79,9 @@ class MemoryConfig:
     """The memory's geometry. ``step_m``: ground distance of one control period at cruise
     (speed × period); ``period_s``, ``surge_accel_mps2`` and ``max_yaw_rate_dps``: the nominal
     vehicle the dead reckoning models (the simulator's BlueROV2 defaults); ``extent_m``: side of
-    the square grid around the start (points beyond it are never remembered)."""
+    the square grid around the start (points beyond it are never remembered); ``survey_box_m``:
+    the planned survey area as its west, south, east and north edges in metres east and north of
+    the launch point (the frame ATTITUDE's compass heading gives; None: no area given)."""
 
     cell_m: float = 0.5
     recent_periods: int = 10
@@ -91,6 +99,7 @@ class MemoryConfig:
     spiral_spacing_m: float = 8.0
     stall_periods: int = 15
     clear_m: float = 8.0
+    survey_box_m: tuple[float, float, float, float] | None = None
 
     @classmethod
     def for_vehicle(cls, vehicle: VehicleConfig, **changes) -> MemoryConfig:
@@ -127,11 +136,22 @@ class MemoryConfig:
             "spiral_spacing_m",
             "clear_m",
         ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise UivnavError(f"memory {name} must be a positive number, got {value!r}")
+            require_positive(getattr(self, name), f"memory {name}")
         if not 0 <= self.max_pitch_deg <= 80:
             raise UivnavError(f"memory max_pitch_deg must be in [0, 80], got {self.max_pitch_deg}")
+        if self.survey_box_m is not None:
+            box = self.survey_box_m
+            half = 0.5 * self.extent_m
+            if not (
+                len(box) == 4
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in box)
+                and -half <= box[0] < box[2] <= half
+                and -half <= box[1] < box[3] <= half
+            ):
+                raise UivnavError(
+                    "memory survey_box_m must be WEST SOUTH EAST NORTH in metres from the launch "
+                    f"point, west < east, south < north, within ±{half:g} m, got {box!r}"
+                )
         if self.extent_m / self.cell_m > 8192:
             raise UivnavError(
                 f"memory grid of {self.extent_m:g} m at {self.cell_m:g} m cells is too large"
@@ -204,6 +224,7 @@ class SurveyMemory:
         self._ooi = np.zeros((n, n), bool)  # OOI imaged in the cell
         self._obst = np.zeros((n, n), bool)  # an obstacle imaged in the cell
         self._flown = np.zeros((n, n), bool)  # within OBSTACLE_MARGIN_M of the track flown
+        self._area = None if self.config.survey_box_m is None else self._box_cells(n)
         self._rays: dict[tuple[int, int], np.ndarray] = {}
         self.reset()
 
@@ -225,6 +246,20 @@ class SurveyMemory:
         self.periods = 0  # control periods dead-reckoned (frames and unusable frames)
         self.attitude_missing = 0
         self._warned = False
+
+    def _box_cells(self, n: int) -> np.ndarray:
+        """The cells whose centre lies in the survey box."""
+        west, south, east, north = self.config.survey_box_m
+        centre = (np.arange(n) + 0.5) * self.config.cell_m - 0.5 * n * self.config.cell_m
+        inside_x = (centre >= west) & (centre <= east)
+        inside_y = (centre >= south) & (centre <= north)
+        return inside_y[:, None] & inside_x[None, :]
+
+    @property
+    def area(self) -> np.ndarray | None:
+        """The survey area's cells, or None: none given, or the heading is no compass one (a
+        period without ATTITUDE: the frame is then the start's heading, not east and north)."""
+        return self._area if self.attitude_missing == 0 else None
 
     @property
     def imaged_cells(self) -> int:
@@ -304,9 +339,37 @@ class SurveyMemory:
         turn = _wrap(np.arctan2(dy, dx) - self.dr.heading)
         ok = (dist >= 3.0) & (dist <= cfg.search_radius_m)
         if not ok.any():
-            return self._spiral_turn()
+            area = self.area
+            return self._spiral_turn() if area is None else self._unimaged_turn(area)
         # near first, turning little, and growing the imaged area outward from the start
         cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn) + cfg.home_weight * np.hypot(x, y)
+        return float(turn[np.flatnonzero(ok)[np.argmin(cost[ok])]])
+
+    def _unimaged_turn(self, area: np.ndarray) -> float | None:
+        """Heading change toward the cheapest never-imaged cell of the survey area (near and
+        ahead first) that keeps ``OBSTACLE_MARGIN_M`` from the obstacles remembered and from the
+        track flown (seabed the vehicle passed over lies under or behind a forward camera: a
+        target there is circled, never imaged). With the whole area imaged: back toward its
+        centre when outside it, else None (the policy's)."""
+        cfg = self.config
+        n, cell = area.shape[0], cfg.cell_m
+        margin = int(math.ceil(OBSTACLE_MARGIN_M / cell))
+        near_obstacle = ndimage.binary_dilation(self._obst, iterations=margin)
+        rows, cols = np.nonzero(area & (self._first < 0) & ~near_obstacle & ~self._flown)
+        half = 0.5 * n * cell
+        dx = (cols + 0.5) * cell - half - self.dr.x
+        dy = (rows + 0.5) * cell - half - self.dr.y
+        dist = np.hypot(dx, dy)
+        ok = dist >= cfg.clear_m  # nearer, a turn toward it orbits it out of view
+        if not ok.any():
+            west, south, east, north = cfg.survey_box_m
+            x, y = self.dr.x, self.dr.y
+            if west <= x <= east and south <= y <= north:
+                return None
+            aim = math.atan2(0.5 * (south + north) - y, 0.5 * (west + east) - x)
+            return float(_wrap(aim - self.dr.heading))
+        turn = _wrap(np.arctan2(dy, dx) - self.dr.heading)
+        cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn)
         return float(turn[np.flatnonzero(ok)[np.argmin(cost[ok])]])
 
     def _spiral_turn(self) -> float | None:

@@ -49,29 +49,29 @@ class TrainConfig:
 
     task: str = "depth"
     data: str | None = None  # dataset folder (DESIGN.md format)
-    out: str = "runs/perception"
-    preset: str = "quick"
+    out: str = "runs/perception"  # output folder
+    preset: str = "quick"  # net size: tiny (tests), quick (2 CPU cores), paper (GPU)
     widths: tuple[int, ...] | None = None  # override the preset's net widths …
     stem_stride: int | None = None  # … and stem stride
     epochs: int | None = None  # None: the preset's
-    batch_size: int = 32
-    lr: float = 1e-3
+    batch_size: int = 32  # frames per batch
+    lr: float = 1e-3  # Adam learning rate
     lr_decay: str = "cosine"  # cosine to lr·min_lr_factor, or ×0.1 at 50 % and 75 % ("step")
-    min_lr_factor: float = 0.01
-    val_fraction: float = 0.2
+    min_lr_factor: float = 0.01  # cosine decay ends at lr × this
+    val_fraction: float = 0.2  # share of sites held out
     ooi: str | None = None  # keep only frames of this OOI kind (seg nets are per OOI kind)
-    max_frames: int | None = None
-    seed: int = 0
+    max_frames: int | None = None  # use at most this many frames
+    seed: int = 0  # split, initialisation and shuffling seed
     bf16: bool = False  # bfloat16 autocast of the forward pass
     device: str = "cpu"  # cpu | cuda
-    threads: int | None = None
+    threads: int | None = None  # torch CPU threads
     restart: bool = False  # ignore an existing {task}_last.pt
     init: str | None = None  # start from this .pt/.onnx net of ours (fine-tuning; frozen BN)
     augment: bool = False  # photometric camera-response augmentation (perception/augment.py)
     depth_loss: str = "berhu"  # "berhu+grad": + grad_weight · gradient_matching_loss (MiDaS)
-    grad_weight: float = 1.0
-    progress: bool = True
-    usable_range_m: float = USABLE_RANGE_M
+    grad_weight: float = 1.0  # weight of the gradient-matching term (--depth-loss berhu+grad)
+    progress: bool = True  # progress bar on stderr
+    usable_range_m: float = USABLE_RANGE_M  # range of the validation metrics, m
     command: str = ""
 
     def __post_init__(self) -> None:

@@ -1,10 +1,12 @@
-"""The Navigator as simulator controllers: ``uivnav`` (trained nets on rendered RGB) and
-``uivnav-gt-ir`` (ground-truth IR into the policy, an ablation), which the benchmark registers
-by name, and the check that the shipped models are there to fly."""
+"""The Navigator as simulator controllers: ``uivnav`` (trained nets on rendered RGB),
+``uivnav-area`` (the same given the survey area), ``uivnav-paper`` (the paper's policy alone) and
+``uivnav-gt-ir`` (ground-truth IR into the policy, an ablation), which the benchmark registers by
+name, and the check that the shipped models are there to fly."""
 
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 from uivnav.actions import Action
@@ -21,15 +23,20 @@ class NavigatorController:
     """The Navigator as a simulator :class:`~uivnav.sim.controller.Controller`.
 
     ``uivnav``: the trained nets see ``obs.rgb``. ``uivnav-gt-ir`` (an ablation): a
-    ground-truth perception passes ``obs.depth``/``obs.seg`` through, skipping the nets.
+    ground-truth perception passes ``obs.depth``/``obs.seg`` through, skipping the nets. With
+    ``survey_area`` the memory is given the site's boundary as its survey box each run (what an
+    operator passes to ``uivnav deploy --survey-box-m``).
     """
 
     needs_frames = True
 
-    def __init__(self, navigator: Navigator, name: str | None = None) -> None:
+    def __init__(
+        self, navigator: Navigator, name: str | None = None, survey_area: bool = False
+    ) -> None:
         self.navigator = navigator
         gt = getattr(navigator.perception, "needs_truth", False)
         self.name = name or ("uivnav-gt-ir" if gt else "uivnav")
+        self.survey_area = survey_area
 
     @classmethod
     def ground_truth_ir(
@@ -52,6 +59,11 @@ class NavigatorController:
             )
         if self.navigator.shield is not None:
             self.navigator.shield.reset(vehicle)
+        memory = self.navigator.memory
+        if self.survey_area and memory is not None:
+            box = survey_box(prior, start)
+            config = replace(memory.config, survey_box_m=box)
+            self.navigator.memory = SurveyMemory(config, memory.camera, memory.dr.actions)
         self.navigator.reset()
 
     @property
@@ -102,6 +114,18 @@ def uivnav_controller(ctx) -> NavigatorController:
     """``uivnav``: :func:`deployed_navigator` for the site's OOI on rendered RGB."""
     nav = deployed_navigator(ctx.site.ooi, ctx.camera, ctx.vehicle, ctx.models_dir)
     return NavigatorController(nav, "uivnav")
+
+
+def area_controller(ctx) -> NavigatorController:
+    """``uivnav-area``: ``uivnav`` given the site's boundary as its survey area, as BCD is."""
+    nav = deployed_navigator(ctx.site.ooi, ctx.camera, ctx.vehicle, ctx.models_dir)
+    return NavigatorController(nav, "uivnav-area", survey_area=True)
+
+
+def survey_box(site, start) -> tuple[float, float, float, float]:
+    """The site's boundary as a survey box: west, south, east, north edges in metres east and
+    north of the start."""
+    return (-start.x, -start.y, site.width_m - start.x, site.height_m - start.y)
 
 
 def paper_controller(ctx) -> NavigatorController:

@@ -67,25 +67,26 @@ EVAL_STREAM, COLLECT_STREAM = 1, 2  # seed streams: default_rng([seed, stream, r
 class DaggerConfig:
     """``uivnav dagger``. None fields take the profile's value."""
 
-    dataset: str
-    out: str = "runs/dagger"
-    rounds: int = 3
-    profile: str = "quick"
-    policy: str | None = None
-    sites: int | None = None
+    dataset: str  # dataset folder (appended to)
+    out: str = "runs/dagger"  # output folder
+    rounds: int = 3  # DAgger rounds
+    profile: str = "quick"  # tiny | quick | paper
+    policy: str | None = None  # start policy .pt (default: train behaviour cloning first)
+    sites: int | None = None  # collection sites per round (default: the profile's)
     tanks: int = 0  # walled test tanks flown each round besides the ``sites`` reefs
-    eval_sites: int | None = None
-    steps: int | None = None
-    epochs: int | None = None
+    eval_sites: int | None = None  # held-out evaluation sites (default: the profile's)
+    steps: int | None = None  # control steps per flight (default: the profile's)
+    epochs: int | None = None  # fine-tuning epochs per round (default: the profile's)
+    # generated site size W,H, m (default: the profile's)
     site_size_m: tuple[float, float] | None = None
-    controller: str = "gt-ir"
-    depth_model: str | None = None
-    seg_model: str | None = None
-    ooi: str = "oyster"
-    seed: int = 0
+    controller: str = "gt-ir"  # gt-ir: ground-truth IR (fast); nets: the perception nets (UIVNav)
+    depth_model: str | None = None  # with --controller nets (default: the shipped models)
+    seg_model: str | None = None  # with --controller nets (default: the shipped models)
+    ooi: str = "oyster"  # OOI kind: oyster | rock
+    seed: int = 0  # site, flight and training seed
     train: dict = field(default_factory=dict)  # extra TrainConfig fields (batch_size, lr, ...)
     command: str = ""
-    progress: bool = True
+    progress: bool = True  # progress bar on stderr
     ray: RayConfig | None = None  # fly each rollout as a Ray task there (docs/scale-out.md)
     memory: bool = True  # fly with the survey memory (the seen IR); the expert labels new OOI
     shield: bool = True  # fly with the safety layer, as ``uivnav`` does

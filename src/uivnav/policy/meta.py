@@ -6,11 +6,10 @@ policy's ONNX metadata with ONNX Runtime alone, without importing torch.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 from uivnav.actions import ActionTable
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.perception.ir import DEFAULT_CMAP
 
 BACKBONES = ("small_cnn", "mobilenet_v3_small", "resnet18", "resnet50")
@@ -61,10 +60,7 @@ class IRSpec:
     max_depth_m: float = 20.0  # IR depth scale, m
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_depth_m) and self.max_depth_m > 0):
-            raise UivnavError(
-                f"IR max_depth_m must be a positive number of metres, got {self.max_depth_m!r}"
-            )
+        require_positive(self.max_depth_m, "IR max_depth_m", "metres")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -14,12 +14,12 @@ from uivnav.errors import UivnavError
 class CameraConfig:
     """BlueROV2 low-light USB camera by default: 160×120 px, 80°×64° FOV, tilted 30° down."""
 
-    width: int = 160
-    height: int = 120
-    hfov_deg: float = 80.0
-    vfov_deg: float = 64.0
-    tilt_down_deg: float = 30.0
-    max_range_m: float = 20.0
+    width: int = 160  # image width, px
+    height: int = 120  # image height, px
+    hfov_deg: float = 80.0  # horizontal field of view, deg
+    vfov_deg: float = 64.0  # vertical field of view, deg
+    tilt_down_deg: float = 30.0  # tilt below horizontal, deg
+    max_range_m: float = 20.0  # depth clip range, m
 
     def __post_init__(self) -> None:
         if not (8 <= self.width <= 4096 and 8 <= self.height <= 4096):

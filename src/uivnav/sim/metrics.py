@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from uivnav.errors import UivnavError
+from uivnav.errors import require_positive
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.vehicle import Pose, StepResult
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap
@@ -124,10 +124,9 @@ class MetricsAccumulator:
         usable_range_m: float = 10.0,
         budget_m: float | None = None,
     ) -> None:
-        if not (usable_range_m > 0 and math.isfinite(usable_range_m)):
-            raise UivnavError(f"usable_range_m must be a positive number, got {usable_range_m!r}")
-        if budget_m is not None and not (budget_m > 0 and math.isfinite(budget_m)):
-            raise UivnavError(f"budget_m must be a positive number of metres, got {budget_m!r}")
+        require_positive(usable_range_m, "usable_range_m")
+        if budget_m is not None:
+            require_positive(budget_m, "budget_m", "metres")
         self.site = site
         self.camera = camera or CameraConfig()
         self.usable_range_m = float(usable_range_m)

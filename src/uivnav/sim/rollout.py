@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_positive
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.controller import Controller, Observation, prior_knowledge
@@ -78,8 +78,8 @@ def fly(
     """
     camera = camera or CameraConfig()
     vehicle = vehicle or VehicleConfig()
-    if budget_m is not None and not (budget_m > 0 and math.isfinite(budget_m)):
-        raise UivnavError(f"budget_m must be a positive number of metres, got {budget_m!r}")
+    if budget_m is not None:
+        require_positive(budget_m, "budget_m", "metres")
     if max_steps is None:
         if budget_m is None:
             max_steps = DEFAULT_MAX_STEPS
