@@ -10,7 +10,7 @@ from deploy_fakes import Events, FakeSource, FakeVehicle
 from uivnav.actions import Action
 from uivnav.deploy.loop import DeployLoop, LoopConfig, reported_attitude
 from uivnav.deploy.vehicle import VehicleStatus
-from uivnav.perception.memory import SurveyMemory
+from uivnav.perception.memory import MemoryConfig, SurveyMemory
 
 FAST = dict(rate_hz=5.0, frame_timeout_s=0.3, grace_s=2.0, poll_hz=50.0, heartbeat_timeout_s=0.5)
 
@@ -66,6 +66,16 @@ def test_the_loop_feeds_attitude_records_the_memory_and_starts_empty():
     memory = [r.memory for r, _, _ in events.ticks]
     assert [m["x_m"] for m in memory] == [0.0, 1.0, 2.0, 3.0]  # east, one nominal run a tick
     assert memory[-1]["imaged_cells"] > 0 and memory[-1]["heading_rad"] == 0.0
+    assert not any(m["survey_box_in_use"] for m in memory)  # none was given
+
+
+def test_the_recording_says_whether_the_survey_box_is_in_use():
+    nav, events = MemoryNavigator(), Events()
+    nav.memory = SurveyMemory(MemoryConfig(survey_box_m=(-5.0, -5.0, 30.0, 20.0)))
+    loop = DeployLoop(FakeSource(), nav, HeadingVehicle(), LoopConfig(**FAST, max_ticks=3),
+                      [events])  # fmt: skip
+    assert loop.run().ticks == 3
+    assert all(r.memory["survey_box_in_use"] for r, _, _ in events.ticks)
 
 
 def test_no_attitude_flies_on_the_commanded_heading_and_a_failsafe_resets_the_memory():

@@ -215,6 +215,7 @@ def memory_state(navigator) -> dict | None:
         "heading_rad": dr.heading,
         "imaged_cells": memory.imaged_cells,
         "attitude_missing": memory.attitude_missing,
+        "survey_box_in_use": memory.area is not None,  # given, and ATTITUDE every period
     }
 
 
