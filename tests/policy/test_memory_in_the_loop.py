@@ -59,7 +59,7 @@ def test_uivnav_area_keeps_to_the_sites_boundary_as_its_survey_box():
     run = fly(site, controller, budget_m=6.0, seed=1)
     memory = controller.navigator.memory
     assert memory.config.survey_box_m == (-3.0, -8.0, 21.0, 8.0)
-    assert memory.area.sum() == (24 * 2) * (16 * 2)  # 0.5 m cells
+    assert memory.grid()[memory.area].size == (24 * 2) * (16 * 2)  # 0.5 m cells
     assert run.steps >= 4 and memory.imaged_cells > 0
 
 

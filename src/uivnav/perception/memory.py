@@ -247,18 +247,22 @@ class SurveyMemory:
         self.attitude_missing = 0
         self._warned = False
 
-    def _box_cells(self, n: int) -> np.ndarray:
-        """The cells whose centre lies in the survey box."""
+    def _box_cells(self, n: int) -> tuple[slice, slice]:
+        """The rows and columns of the grid whose cell centres lie in the survey box."""
         west, south, east, north = self.config.survey_box_m
         centre = (np.arange(n) + 0.5) * self.config.cell_m - 0.5 * n * self.config.cell_m
-        inside_x = (centre >= west) & (centre <= east)
-        inside_y = (centre >= south) & (centre <= north)
-        return inside_y[:, None] & inside_x[None, :]
+
+        def span(low: float, high: float) -> slice:
+            inside = np.flatnonzero((centre >= low) & (centre <= high))
+            return slice(int(inside[0]), int(inside[-1]) + 1)
+
+        return span(south, north), span(west, east)
 
     @property
-    def area(self) -> np.ndarray | None:
-        """The survey area's cells, or None: none given, or the heading is no compass one (a
-        period without ATTITUDE: the frame is then the start's heading, not east and north)."""
+    def area(self) -> tuple[slice, slice] | None:
+        """The survey area's rows and columns of the grid, or None: none given, or the heading is
+        no compass one (a period without ATTITUDE: the frame is then the start's heading, not east
+        and north)."""
         return self._area if self.attitude_missing == 0 else None
 
     @property
@@ -345,20 +349,27 @@ class SurveyMemory:
         cost = dist + cfg.turn_cost_m_per_rad * np.abs(turn) + cfg.home_weight * np.hypot(x, y)
         return float(turn[np.flatnonzero(ok)[np.argmin(cost[ok])]])
 
-    def _unimaged_turn(self, area: np.ndarray) -> float | None:
+    def _unimaged_turn(self, area: tuple[slice, slice]) -> float | None:
         """Heading change toward the cheapest never-imaged cell of the survey area (near and
         ahead first) that keeps ``OBSTACLE_MARGIN_M`` from the obstacles remembered and from the
         track flown (seabed the vehicle passed over lies under or behind a forward camera: a
         target there is circled, never imaged). With the whole area imaged: back toward its
         centre when outside it, else None (the policy's)."""
         cfg = self.config
-        n, cell = area.shape[0], cfg.cell_m
+        n, cell = self._first.shape[0], cfg.cell_m
         margin = int(math.ceil(OBSTACLE_MARGIN_M / cell))
-        near_obstacle = ndimage.binary_dilation(self._obst, iterations=margin)
-        rows, cols = np.nonzero(area & (self._first < 0) & ~near_obstacle & ~self._flown)
+        rs, cs = area
+        # the box's window only, its obstacles dilated from those up to a margin beyond it
+        r0, c0 = max(rs.start - margin, 0), max(cs.start - margin, 0)
+        grown = ndimage.binary_dilation(
+            self._obst[r0 : rs.stop + margin, c0 : cs.stop + margin], iterations=margin
+        )
+        near_obstacle = grown[rs.start - r0 : rs.stop - r0, cs.start - c0 : cs.stop - c0]
+        target = (self._first[area] < 0) & ~near_obstacle & ~self._flown[area]
+        rows, cols = np.nonzero(target)
         half = 0.5 * n * cell
-        dx = (cols + 0.5) * cell - half - self.dr.x
-        dy = (rows + 0.5) * cell - half - self.dr.y
+        dx = (cols + cs.start + 0.5) * cell - half - self.dr.x
+        dy = (rows + rs.start + 0.5) * cell - half - self.dr.y
         dist = np.hypot(dx, dy)
         ok = dist >= cfg.clear_m  # nearer, a turn toward it orbits it out of view
         if not ok.any():
