@@ -69,7 +69,7 @@ import numpy as np
 from uivnav.actions import CENTER_CLASS, N_CLASSES, Action, ActionTable
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig
-from uivnav.sim.vehicle import surge_profile
+from uivnav.sim.vehicle import stopping_run_m
 from uivnav.sim.world import OBSTACLE, OOI
 
 SEARCH_MODES = ("straight", "left", "right")
@@ -340,8 +340,8 @@ class Expert:
         """Whether surge ``surge`` from speed ``u0`` stops within ``clear_m`` (see the module
         docstring): the period's run, the braking after it and the margin."""
         cfg = self.config
-        run, u_end = surge_profile(u0, surge * self.speed_mps, cfg.period_s, cfg.surge_accel_mps2)
-        return run + u_end**2 / (2.0 * cfg.surge_accel_mps2) + cfg.wall_margin_m <= clear_m
+        run = stopping_run_m(u0, surge * self.speed_mps, cfg.period_s, cfg.surge_accel_mps2)
+        return run + cfg.wall_margin_m <= clear_m
 
     def _free_side(self, walls: np.ndarray, far_m: float) -> int:
         """+1 (left) or -1 (right): the side whose bearings the camera sees have the longer

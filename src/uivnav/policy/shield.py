@@ -59,7 +59,7 @@ import numpy as np
 from uivnav.actions import CENTER_CLASS, STOP, Action
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig, camera_to_world
-from uivnav.sim.vehicle import VehicleConfig, surge_profile
+from uivnav.sim.vehicle import VehicleConfig, stopping_run_m, surge_profile
 
 log = logging.getLogger(__name__)
 
@@ -145,8 +145,8 @@ class Shield:
         """Clearance a command of ``surge`` needs from speed ``u0``: this period's run, the
         braking distance after it and the margin."""
         v = self.vehicle
-        run, u_end = surge_profile(u0, surge * v.speed_mps, v.period_s, v.surge_accel_mps2)
-        return run + u_end**2 / (2.0 * v.surge_accel_mps2) + self.config.margin_m
+        run = stopping_run_m(u0, surge * v.speed_mps, v.period_s, v.surge_accel_mps2)
+        return run + self.config.margin_m
 
     @property
     def sensors(self) -> str:

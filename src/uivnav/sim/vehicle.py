@@ -136,6 +136,13 @@ def surge_profile(u0: float, u1: float, period_s: float, accel: float) -> tuple[
     return 0.5 * (u0 + u_end) * t_ramp + u_end * (period_s - t_ramp), u_end
 
 
+def stopping_run_m(u0: float, u1: float, period_s: float, accel: float) -> float:
+    """Distance one period commanded at ``u1`` from ``u0`` covers, plus the braking to a stop
+    after it: the clearance such a command needs (the safety layer's and the teacher's rule)."""
+    run, u_end = surge_profile(u0, u1, period_s, accel)
+    return run + u_end**2 / (2.0 * accel)
+
+
 @dataclass(frozen=True)
 class StepResult:
     """One control period: the new pose, the swept path (N×3, first row the old position);
