@@ -51,7 +51,8 @@ ESTABLISHED = {
     "--controller --depth-model --seg-model --ooi --backbone --profile --epochs --batch-size "
     "--lr --device --bf16 --threads --seed --ray --ray-cpus",
     "survey": "--scenario --world --controller --out --seed --budget-m --video --fps --models-dir",
-    "reproduce": "--profile --out --device --seed --threads --ship --tanks --ray --ray-cpus",
+    "reproduce": "--profile --out --device --seed --threads --bf16 --ship --tanks "
+    "--perception-from --ray --ray-cpus",
     "deploy": "--source --vehicle --dry-run --mode --record --no-camera-record "
     "--connect-timeout --sonar --rate --timeout --heartbeat-timeout --grace --resize --duration "
     "--max-ticks --navigator --alpha --gain-pitch --gain-yaw --gain-surge --gain-heave "

@@ -32,12 +32,35 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--threads", "1"]) == 0
     assert capsys.readouterr().out.count("up to date, skipped") == len(STAGES)
 
+    # the policy alone, on those nets: no perception stage runs, the nets are copied unchanged
+    again = tmp_path / "policy_only"
+    argv = ["reproduce", "--profile", "tiny", "--out", str(again), "--threads", "1",
+            "--perception-from", str(out / "models")]  # fmt: skip
+    assert main(argv) == 0
+    assert {d.name for d in again.iterdir() if d.is_dir()} == set(STAGES[5:])
+    kept = json.loads((again / "models" / "manifest.json").read_text())
+    for name in ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx"):
+        assert kept["sha256"][name] == manifest["sha256"][name]
+    assert kept["sha256"]["policy.onnx"] == sha256(again / "models" / "policy.onnx")
+    assert kept["validation"]["depth"] == manifest["validation"]["depth"]
+    assert kept["perception_from"]["command"] == manifest["command"]
+    assert kept["data_sizes"]["seg_rock_frames"] == manifest["data_sizes"]["seg_rock_frames"]
+
 
 def test_unknown_profile_is_refused():
     from uivnav.errors import UivnavError
 
     with pytest.raises(UivnavError, match="unknown profile"):
         ReproduceConfig(profile="huge")
+
+
+def test_perception_from_must_be_a_models_folder(tmp_path):
+    from uivnav.errors import UivnavError
+
+    (tmp_path / "depth.onnx").write_bytes(b"")
+    with pytest.raises(UivnavError, match="missing seg_oyster.onnx, seg_rock.onnx, manifest.json"):
+        ReproduceConfig(perception_from=str(tmp_path))
+    assert main(["reproduce", "--perception-from", str(tmp_path / "nowhere")]) == 2
 
 
 def test_tanks_change_only_the_policy_stages(tmp_path):

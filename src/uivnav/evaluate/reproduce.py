@@ -30,14 +30,20 @@ import shutil
 import subprocess
 import sys
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 from uivnav.errors import UivnavError
 from uivnav.evaluate.stages import Stage, run_stages
 from uivnav.files import atomic_folder, write_text
+from uivnav.parallel.cpu import native_bf16
 from uivnav.parallel.tasks import RayConfig, connect
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+NETS = ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx")  # a models folder's perception nets
+PERCEPTION_STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock")
+PERCEPTION_SIZES = ("depth_and_seg_oyster_frames", "seg_rock_frames")  # manifest data_sizes
+PERCEPTION_FIGURES = ("depth", "seg_oyster", "seg_rock")  # manifest validation
 
 
 @dataclass(frozen=True)
@@ -133,10 +139,15 @@ class ReproduceConfig:
     device: str = "cpu"  # cpu | cuda
     seed: int = 0  # seed of every stage
     threads: int | None = None  # torch threads (None: torch's default)
-    bf16: bool = True  # bfloat16 autocast for CPU training (about 2× faster here)
+    # bfloat16 autocast for CPU training (default: on where the CPU computes it natively;
+    # emulated it trains slower than float32)
+    bf16: bool = field(default_factory=native_bf16)
     ship: bool = False  # copy the models into the package
     tanks: bool = False  # also train the policy in walled tanks (made wall collisions more common)
     models_dir: str = str(MODELS_DIR)  # where --ship copies the models
+    # a models folder (e.g. the shipped src/uivnav/models) whose perception nets to keep: the
+    # perception stages are skipped and only the policy is trained, on those nets' IR
+    perception_from: str | None = None
     progress: bool = True  # progress bar on stderr
     command: str = ""
     ray: RayConfig | None = None  # datasets, DAgger and benchmark as Ray tasks (same results)
@@ -148,6 +159,14 @@ class ReproduceConfig:
         if self.device not in ("cpu", "cuda"):
             raise UivnavError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         self.sizes = PROFILES[self.profile]
+        if self.perception_from is not None:
+            folder = Path(self.perception_from)
+            missing = [n for n in (*NETS, "manifest.json") if not (folder / n).is_file()]
+            if missing:
+                raise UivnavError(
+                    f"perception_from {self.perception_from!r} is not a models folder "
+                    f"(missing {', '.join(missing)})"
+                )
 
 
 def _git_commit() -> str:
@@ -187,6 +206,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     from uivnav.perception.train import train as train_perception
 
     p, root = cfg.sizes, Path(cfg.out)
+    net = partial(_net, root, cfg.perception_from)
     policy_tanks, dagger_tanks = (p.policy_tanks, p.dagger_tanks) if cfg.tanks else (0, 0)
     expert = ExpertConfig()  # the labeller; its settings are in the stamp, so new ones relabel
     size = {"width": p.width, "height": p.height}
@@ -223,7 +243,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             out=str(folder), sites=p.policy_sites, tanks=policy_tanks, frames=p.policy_frames,
             ooi="oyster", seed=cfg.seed + 3000, progress=cfg.progress, ray=cfg.ray, **size,
         ))  # fmt: skip
-        nets = Perception.load(_onnx(root, "depth"), _onnx(root, "seg_oyster"))
+        nets = Perception.load(net("depth"), net("seg_oyster"))
         write_ir(folder, nets, progress=cfg.progress)
         summary = autolabel(
             AutolabelConfig(dataset=str(folder), expert=expert, progress=cfg.progress)
@@ -255,8 +275,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             dataset=str(data), out=str(folder / "runs"), rounds=p.dagger_rounds,
             profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites, tanks=dagger_tanks,
             epochs=p.dagger_epochs, sonar=p.dagger_sonar, controller="nets",
-            depth_model=str(_onnx(root, "depth")),
-            seg_model=str(_onnx(root, "seg_oyster")), seed=cfg.seed + 4000,
+            depth_model=str(net("depth")),
+            seg_model=str(net("seg_oyster")), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
                    "bf16": cfg.bf16 and cfg.device == "cpu"},
             command=cfg.command, progress=cfg.progress, ray=cfg.ray,
@@ -288,7 +308,9 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     perc = {k: sized[k] for k in ("width", "height", "perception_preset", "perception_epochs")}
     perc.update(changed("perception_augment", "perception_depth_loss"))
     drawn = changed("perception_randomize", "perception_altitude_m")
-    return [
+    kept = cfg.perception_from is not None
+    nets = {"nets": {n: sha256(Path(cfg.perception_from) / n) for n in NETS}} if kept else {}
+    stages = [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
                                      cfg.seed + 1000), {**size, "sites": p.perception_sites,
                                      "frames": p.perception_frames, "seed": cfg.seed, **drawn}),
@@ -300,21 +322,31 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
               "tanks": policy_tanks, "frames": p.policy_frames, "seed": cfg.seed,
-              "expert": asdict(expert)},
-              ("depth", "seg_oyster")),
+              "expert": asdict(expert), **nets},
+              () if kept else ("depth", "seg_oyster")),
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
               "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
               "memory": True, "shield": True}, ("bc",)),
-        Stage("models", models, {}, ("depth", "seg_oyster", "seg_rock", "dagger")),
+        Stage("models", models, nets, ("dagger",) if kept else
+              ("depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
               "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),
     ]  # fmt: skip
+    return [s for s in stages if not (kept and s.name in PERCEPTION_STAGES)]
 
 
 def _onnx(root: Path, stage: str) -> Path:
     return Path(json.loads((root / stage / "stage.json").read_text())["result"]["onnx"])
+
+
+def _net(root: Path, perception_from: str | None, stage: str) -> Path:
+    """The ONNX file of perception stage ``stage``: trained under ``root``, or kept from the
+    models folder ``perception_from``."""
+    if perception_from is None:
+        return _onnx(root, stage)
+    return Path(perception_from) / f"{stage}.onnx"
 
 
 def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
@@ -322,19 +354,28 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
     from uivnav.policy.model import load_checkpoint
     from uivnav.policy.onnx_policy import export_onnx
 
-    stamps = {s: json.loads((root / s / "stage.json").read_text()) for s in
-              ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock", "policy_data",
-               "bc", "dagger")}  # fmt: skip
+    kept = cfg.perception_from is not None
+    trained = ("policy_data", "bc", "dagger") if kept else (*PERCEPTION_STAGES, "policy_data",
+                                                             "bc", "dagger")  # fmt: skip
+    stamps = {s: json.loads((root / s / "stage.json").read_text()) for s in trained}
     policy_pt = Path(stamps["dagger"]["result"]["policy"])
-    files = {
-        "depth.onnx": _onnx(root, "depth"),
-        "seg_oyster.onnx": _onnx(root, "seg_oyster"),
-        "seg_rock.onnx": _onnx(root, "seg_rock"),
-    }
+    files = {n: _net(root, cfg.perception_from, n.removesuffix(".onnx")) for n in NETS}
     for name, src in files.items():
         shutil.copyfile(src, folder / name)
     export_onnx(*load_checkpoint(policy_pt), folder / "policy.onnx")
     names = [*files, "policy.onnx"]
+    if kept:  # the nets' own figures, from the manifest they came with
+        source = json.loads((Path(cfg.perception_from) / "manifest.json").read_text())
+        perception = {
+            "sizes": {k: source["data_sizes"][k] for k in PERCEPTION_SIZES},
+            "validation": {k: source["validation"][k] for k in PERCEPTION_FIGURES},
+        }
+    else:
+        frames = [stamps[k]["result"]["frames"] for k in ("data_oyster", "data_rock")]
+        perception = {
+            "sizes": dict(zip(PERCEPTION_SIZES, frames, strict=True)),
+            "validation": {k: stamps[k]["result"]["metrics"] for k in PERCEPTION_FIGURES},
+        }
     manifest = {
         "policy": "policy.onnx",
         "perception": {
@@ -345,19 +386,18 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
         "profile": cfg.profile,
         "commit": _git_commit(),
         "data_sizes": {
-            "depth_and_seg_oyster_frames": stamps["data_oyster"]["result"]["frames"],
-            "seg_rock_frames": stamps["data_rock"]["result"]["frames"],
+            **perception["sizes"],
             "policy_labelled_frames": stamps["policy_data"]["result"]["labelled"],
             "dagger_rounds": stamps["dagger"]["result"]["rounds"],
         },
-        "validation": {
-            "depth": stamps["depth"]["result"]["metrics"],
-            "seg_oyster": stamps["seg_oyster"]["result"]["metrics"],
-            "seg_rock": stamps["seg_rock"]["result"]["metrics"],
-            "policy_bc": stamps["bc"]["result"]["metrics"],
-        },
+        "validation": {**perception["validation"], "policy_bc": stamps["bc"]["result"]["metrics"]},
         "sha256": {name: sha256(folder / name) for name in names},
     }
+    if kept:
+        manifest["perception_from"] = {
+            "folder": str(Path(cfg.perception_from).resolve()),
+            **{k: source[k] for k in ("command", "profile", "commit") if k in source},
+        }
     write_text(folder / "manifest.json", json.dumps(manifest, indent=2, default=str))
     return {"files": names}
 

@@ -1,2 +1,3 @@
 """Scaling out: independent tasks on local processes or Ray (:mod:`.tasks`), data-parallel
-training under ``torchrun`` (:mod:`.ddp`). docs/scale-out.md says how to run them."""
+training under ``torchrun`` (:mod:`.ddp`), what the CPU offers training (:mod:`.cpu`).
+docs/scale-out.md says how to run them."""
