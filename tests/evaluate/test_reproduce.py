@@ -45,6 +45,8 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     assert kept["validation"]["depth"] == manifest["validation"]["depth"]
     assert kept["perception_from"]["command"] == manifest["command"]
     assert kept["data_sizes"]["seg_rock_frames"] == manifest["data_sizes"]["seg_rock_frames"]
+    report = (again / "report.md").read_text()
+    assert "perception nets kept from" in report and "**depth**" not in report
 
 
 def test_unknown_profile_is_refused():
@@ -61,6 +63,11 @@ def test_perception_from_must_be_a_models_folder(tmp_path):
     with pytest.raises(UivnavError, match="missing seg_oyster.onnx, seg_rock.onnx, manifest.json"):
         ReproduceConfig(perception_from=str(tmp_path))
     assert main(["reproduce", "--perception-from", str(tmp_path / "nowhere")]) == 2
+    for name in ("seg_oyster.onnx", "seg_rock.onnx"):
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(UivnavError, match="cannot read .*manifest.json"):
+        ReproduceConfig(perception_from=str(tmp_path))
 
 
 def test_tanks_change_only_the_policy_stages(tmp_path):

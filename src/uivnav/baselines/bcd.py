@@ -107,7 +107,13 @@ class Lane:
 
 def obstacle_polygons(site: SiteMap):
     """The obstacle cells as one shapely geometry (world metres), or None when there are none."""
-    mask = site.classes == OBSTACLE
+    return class_region(site, OBSTACLE)
+
+
+def class_region(site: SiteMap, cls: int):
+    """The cells of class ``cls`` as one shapely geometry (world metres), or None when there
+    are none."""
+    mask = site.classes == cls
     if not mask.any():
         return None
     res = site.resolution_m

@@ -167,6 +167,12 @@ class ReproduceConfig:
                     f"perception_from {self.perception_from!r} is not a models folder "
                     f"(missing {', '.join(missing)})"
                 )
+            try:
+                json.loads((folder / "manifest.json").read_text())
+            except (OSError, UnicodeDecodeError, ValueError) as exc:
+                raise UivnavError(
+                    f"perception_from: cannot read {str(folder / 'manifest.json')!r} ({exc})"
+                ) from None
 
 
 def _git_commit() -> str:
@@ -366,9 +372,9 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
     names = [*files, "policy.onnx"]
     if kept:  # the nets' own figures, from the manifest they came with
         source = json.loads((Path(cfg.perception_from) / "manifest.json").read_text())
-        perception = {
-            "sizes": {k: source["data_sizes"][k] for k in PERCEPTION_SIZES},
-            "validation": {k: source["validation"][k] for k in PERCEPTION_FIGURES},
+        perception = {  # None where that manifest does not say
+            "sizes": {k: source.get("data_sizes", {}).get(k) for k in PERCEPTION_SIZES},
+            "validation": {k: source.get("validation", {}).get(k) for k in PERCEPTION_FIGURES},
         }
     else:
         frames = [stamps[k]["result"]["frames"] for k in ("data_oyster", "data_rock")]
@@ -430,7 +436,12 @@ def reproduce(cfg: ReproduceConfig) -> dict:
 def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
     """``report.md``: per-stage figures and the benchmark report."""
     lines = [f"# UIVNav reproduction ({cfg.profile} profile)", "", f"Command: `{cfg.command}`", ""]
+    if cfg.perception_from is not None:
+        lines.append(f"- perception nets kept from `{cfg.perception_from}` (their figures: its "
+                     "manifest, copied into `models/manifest.json`)")  # fmt: skip
     for name in ("depth", "seg_oyster", "seg_rock", "bc"):
+        if name in PERCEPTION_FIGURES and cfg.perception_from is not None:
+            continue
         metrics = results.get(name, {}).get("metrics", {})
         shown = {k: round(v, 3) for k, v in metrics.items() if isinstance(v, float)}
         lines.append(f"- **{name}** held-out: {shown}")
