@@ -238,3 +238,10 @@ def test_every_command_that_records_gets_its_own_line():
 def test_help_exits_0_through_main(capsys):
     assert main(["deploy", "--help"]) == 0
     assert "--heave-command" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("flag", ["--from-video", "--from-images", "--blender"])
+def test_a_variant_flag_then_help_prints_the_variant_help(flag, capsys):
+    assert main(["dataset", flag, "--help"]) == 0  # the flag's value is not --help
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: uivnav dataset {flag}")

@@ -78,7 +78,10 @@ def find(argv: list[str]) -> tuple[Command | None, str | None, list[str]]:
         raise UivnavError(f"uivnav {command.name}: give one of {flags}, not several")
     if chosen:
         command = chosen[0]
-        rest = [t for t in rest if t != command.drop]
+        if "-h" in rest or "--help" in rest:  # its help, also where `--from-video --help`
+            rest = ["--help"]  # would leave the flag without its value
+        else:
+            rest = [t for t in rest if t != command.drop]
     return command, None, rest
 
 
