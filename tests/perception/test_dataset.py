@@ -144,3 +144,6 @@ def test_bad_config():
         DatasetConfig(sites=0)
     with pytest.raises(UivnavError, match="tanks"):
         DatasetConfig(tanks=-1)
+    for huge in ({"sites": 4_380_930}, {"frames": 2**31}, {"tanks": 10**6}):  # typos, not days
+        with pytest.raises(UivnavError, match="100000"):
+            DatasetConfig(**huge)

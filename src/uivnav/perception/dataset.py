@@ -28,6 +28,7 @@ from uivnav.parallel.tasks import RayConfig
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 
 MAX_SITE_M = 400.0  # a generated site's side; its grid has 0.1 m cells
+MAX_COUNT = 100_000  # sites, tanks, frames a site: more is a typo, not a dataset (days to render)
 
 
 @dataclass(frozen=True)
@@ -70,10 +71,12 @@ class DatasetConfig:
                 f"pillars must be (low, high) with 0 ≤ low ≤ high ≤ 50, got {lo_p, hi_p}"
             )
 
-        if self.sites < 1 or self.frames < 1:
-            raise UivnavError(f"sites and frames must be ≥ 1, got {self.sites} and {self.frames}")
-        if self.tanks < 0:
-            raise UivnavError(f"tanks must be ≥ 0, got {self.tanks}")
+        if not (1 <= self.sites <= MAX_COUNT and 1 <= self.frames <= MAX_COUNT):
+            raise UivnavError(
+                f"sites and frames must be 1..{MAX_COUNT}, got {self.sites} and {self.frames}"
+            )
+        if not 0 <= self.tanks <= MAX_COUNT:
+            raise UivnavError(f"tanks must be 0..{MAX_COUNT}, got {self.tanks}")
         if self.ooi not in OOI_KINDS:
             raise UivnavError(f"ooi must be one of {OOI_KINDS}, got {self.ooi!r}")
         lo, hi = self.altitude_m
