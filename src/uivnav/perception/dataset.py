@@ -28,7 +28,7 @@ from uivnav.parallel.tasks import RayConfig
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 
 MAX_SITE_M = 400.0  # a generated site's side; its grid has 0.1 m cells
-MAX_COUNT = 100_000  # sites, tanks, frames a site: more is a typo, not a dataset (days to render)
+MAX_COUNT = 100_000  # sites, tanks, frames a site: more is a typo, not a dataset
 
 
 @dataclass(frozen=True)
