@@ -47,6 +47,12 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     assert kept["data_sizes"]["seg_rock_frames"] == manifest["data_sizes"]["seg_rock_frames"]
     report = (again / "report.md").read_text()
     assert "perception nets kept from" in report and "**depth**" not in report
+    # kept from a folder that kept them too: the manifest still names where they were trained
+    chained = tmp_path / "chained"
+    argv = [*argv[:4], str(chained), *argv[5:-1], str(again / "models")]
+    assert main(argv) == 0
+    origin = json.loads((chained / "models" / "manifest.json").read_text())["perception_from"]
+    assert origin == kept["perception_from"]
 
 
 def test_unknown_profile_is_refused():

@@ -105,11 +105,6 @@ class Lane:
     hi: float
 
 
-def obstacle_polygons(site: SiteMap):
-    """The obstacle cells as one shapely geometry (world metres), or None when there are none."""
-    return class_region(site, OBSTACLE)
-
-
 def class_region(site: SiteMap, cls: int):
     """The cells of class ``cls`` as one shapely geometry (world metres), or None when there
     are none."""
@@ -132,7 +127,7 @@ def class_region(site: SiteMap, cls: int):
 def free_region(site: SiteMap, clearance_m: float):
     """Site rectangle shrunk by ``clearance_m`` minus the obstacles inflated by it."""
     region = box(clearance_m, clearance_m, site.width_m - clearance_m, site.height_m - clearance_m)
-    obstacles = obstacle_polygons(site)
+    obstacles = class_region(site, OBSTACLE)
     if obstacles is not None:
         region = region.difference(obstacles.buffer(clearance_m, quad_segs=8))
     return region

@@ -399,8 +399,8 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
         "validation": {**perception["validation"], "policy_bc": stamps["bc"]["result"]["metrics"]},
         "sha256": {name: sha256(folder / name) for name in names},
     }
-    if kept:
-        manifest["perception_from"] = {
+    if kept:  # where the nets were trained: a folder that kept its nets too names their origin
+        manifest["perception_from"] = source.get("perception_from") or {
             "folder": str(Path(cfg.perception_from).resolve()),
             **{k: source[k] for k in ("command", "profile", "commit") if k in source},
         }
