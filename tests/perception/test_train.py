@@ -2,11 +2,13 @@ import pytest
 import torch
 
 from uivnav.errors import UivnavError
+from uivnav.parallel.ddp import Dist
 from uivnav.perception.nets import load_checkpoint, preset
 from uivnav.perception.train import (
     DepthMetrics,
     SegMetrics,
     TrainConfig,
+    _loss,
     fit,
     split_by_site,
 )
@@ -99,12 +101,32 @@ def test_bad_train_config():
         TrainConfig(lr_decay="linear")
 
 
-def test_tiny_training_with_the_gradient_matching_loss(tmp_path, synthetic):
+@pytest.mark.parametrize("loss", ["berhu+grad", "log-berhu"])
+def test_tiny_training_with_another_depth_loss(tmp_path, synthetic, loss):
     data, val = synthetic(16, "depth"), synthetic(8, "depth", seed=1)
     net = preset("tiny", "depth", input_size=(24, 32))
-    res = fit(_cfg(tmp_path, "depth", epochs=2, depth_loss="berhu+grad"), net, data, val)
+    res = fit(_cfg(tmp_path, "depth", epochs=2, depth_loss=loss), net, data, val)
     assert len(res.history) == 2 and all(
         torch.isfinite(torch.tensor(h["train_loss"])) for h in res.history
     )
     _, info = load_checkpoint(res.checkpoint, kind="depth")
-    assert info.train["loss"] == "berhu+grad"
+    assert info.train["loss"] == loss
+
+
+def test_log_berhu_counts_an_error_relative_to_the_true_range():
+    cfg, single = TrainConfig(depth_loss="log-berhu"), Dist()
+    near = torch.full((1, 1, 4, 4), 2.0)
+    far = 5.0 * near
+    loss_near = _loss("depth", near * 1.2, near, single, cfg)
+    assert loss_near.item() > 0.1
+    # 20 % too far costs the same at 2 m and at 10 m; in metres (berhu) the far one costs more
+    assert _loss("depth", far * 1.2, far, single, cfg).item() == pytest.approx(loss_near.item())
+    plain = TrainConfig()
+    metres_far = _loss("depth", far * 1.2, far, single, plain)
+    assert metres_far > _loss("depth", near * 1.2, near, single, plain)
+    # pixels without a true depth (0) take no part
+    holed = near.clone()
+    holed[..., 0, 0] = 0.0
+    pred = near * 1.2
+    pred[..., 0, 0] = 19.0
+    assert _loss("depth", pred, holed, single, cfg).item() == pytest.approx(loss_near.item())

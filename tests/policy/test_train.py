@@ -53,3 +53,40 @@ def test_bad_train_configs(rule_dataset, tmp_path):
         train_policy(_cfg(rule_dataset, tmp_path / "empty", resume=True))
     with pytest.raises(UivnavError, match="epochs"):
         _cfg(rule_dataset, tmp_path, epochs=0)
+
+
+def test_fine_tuning_starts_from_an_exported_policy(rule_dataset, tmp_path):
+    import numpy as np
+
+    from uivnav.perception.finetune import calibrate_batchnorm
+    from uivnav.policy.data import load_dataset
+    from uivnav.policy.onnx_policy import PolicySession, policy_from_onnx
+
+    first = train_policy(_cfg(rule_dataset, tmp_path / "a", epochs=2))
+    onnx = tmp_path / "a" / "policy.onnx"
+    model, meta = policy_from_onnx(onnx)  # its BatchNorms were folded into the convolutions
+    ir = load_dataset(rule_dataset, meta.ir, progress=False).ir[:48]
+    x = torch.from_numpy(ir)
+    with torch.no_grad():
+        yaw = model(x)[0].numpy()
+    np.testing.assert_allclose(yaw, PolicySession(onnx).logits(ir)[0], atol=1e-4)
+
+    def batch_statistics_logits(net):  # training mode's BatchNorm, without dropout
+        net.train()
+        for m in net.modules():
+            if isinstance(m, torch.nn.Dropout):
+                m.eval()
+        with torch.no_grad():
+            return net(x)[0].numpy()
+
+    uncalibrated = np.abs(batch_statistics_logits(policy_from_onnx(onnx)[0]) - yaw).max()
+    calibrate_batchnorm(model, [x])
+    with torch.no_grad():
+        np.testing.assert_allclose(model.eval()(x)[0].numpy(), yaw, atol=1e-4)  # unchanged
+    calibrated = np.abs(batch_statistics_logits(model) - yaw).max()
+    assert calibrated < 1e-3 < uncalibrated, (calibrated, uncalibrated)
+
+    tuned = train_policy(_cfg(rule_dataset, tmp_path / "b", epochs=1, init=str(onnx)))
+    _, tuned_meta = load_checkpoint(tuned.policy_path)
+    assert tuned_meta.training["init"] == str(onnx)
+    assert tuned.metrics["yaw_exact"] >= first.metrics["yaw_exact"] - 0.15

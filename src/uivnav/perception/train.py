@@ -38,9 +38,12 @@ from uivnav.perception.nets import (
 from uivnav.perception.tensors import Tensors
 
 USABLE_RANGE_M = 10.0
+LOG_FLOOR_M = 0.01  # depths are clamped to this before the log (log-berhu)
 PRESET_EPOCHS = {"tiny": 2, "quick": 15, "paper": 100}
 LR_DECAYS = ("cosine", "step", "none")
-DEPTH_LOSSES = ("berhu", "berhu+grad")  # + the scale-and-shift-invariant gradient term
+# "berhu+grad": + the scale-and-shift-invariant gradient term; "log-berhu": berHu on log depth,
+# so an error counts relative to the true range (a metre at 3 m as much as 3 m at 9 m)
+DEPTH_LOSSES = ("berhu", "berhu+grad", "log-berhu")
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,7 @@ class TrainConfig:
     restart: bool = False  # ignore an existing {task}_last.pt
     init: str | None = None  # start from this .pt/.onnx net of ours (fine-tuning; frozen BN)
     augment: bool = False  # photometric camera-response augmentation (perception/augment.py)
-    depth_loss: str = "berhu"  # "berhu+grad": + grad_weight · gradient_matching_loss (MiDaS)
+    depth_loss: str = "berhu"  # berhu (metres) | berhu+grad (+ MiDaS gradient term) | log-berhu
     grad_weight: float = 1.0  # weight of the gradient-matching term (--depth-loss berhu+grad)
     progress: bool = True  # progress bar on stderr
     usable_range_m: float = USABLE_RANGE_M  # range of the validation metrics, m
@@ -248,8 +251,15 @@ def _loss(
     """The loss of this process's share, scaled so that the data-parallel average of the
     gradients is the global batch's (one process: the plain loss). With ``cfg.depth_loss``
     "berhu+grad" the depth loss adds ``cfg.grad_weight`` × the scale-and-shift-invariant
-    gradient-matching term over pixels within 1.5 × the usable range."""
+    gradient-matching term over pixels within 1.5 × the usable range; "log-berhu" takes berHu
+    of log depth over pixels with a true depth."""
     out = out.float()
+    if kind == "depth" and cfg is not None and cfg.depth_loss == "log-berhu":
+        valid = y > 0
+        log_out, log_y = out.clamp_min(LOG_FLOOR_M).log(), y.clamp_min(LOG_FLOOR_M).log()
+        if not ctx.active:
+            return berhu_loss(log_out, log_y, valid)
+        return berhu_loss(log_out, log_y, valid, batch_max=ctx.max) * ctx.share(len(y))
     geometry = out.new_zeros(())
     if kind == "depth" and cfg is not None and cfg.depth_loss == "berhu+grad":
         near = (y > 0) & (y <= 1.5 * cfg.usable_range_m)

@@ -57,6 +57,20 @@ def export_onnx(model, meta: PolicyMeta, path: str | Path) -> Path:
     return path
 
 
+def policy_from_onnx(path: str | Path):
+    """``(PolicyNet, PolicyMeta)`` computing what an exported policy computes (its folded
+    BatchNorms unfolded, eval mode): the starting point for fine-tuning a shipped policy."""
+    from uivnav.perception.finetune import read_onnx, unfolded_state
+    from uivnav.policy.model import PolicyNet
+
+    path = Path(path)
+    proto, raw = read_onnx(path, META_KEY)
+    meta = PolicyMeta.from_dict(raw, source=repr(str(path)))
+    model = PolicyNet(meta.config)
+    model.load_state_dict(unfolded_state(proto, model, path))
+    return model.eval(), meta
+
+
 class PolicySession:
     """ONNX Runtime inference on IR frames; ``meta`` is the checkpoint's metadata."""
 

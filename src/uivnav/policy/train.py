@@ -23,6 +23,7 @@ from tqdm import tqdm
 from uivnav.actions import N_CLASSES, ActionTable
 from uivnav.errors import UivnavError
 from uivnav.parallel.ddp import setup
+from uivnav.perception.finetune import calibrate_batchnorm
 from uivnav.policy.data import PolicyData, flip_batch, load_dataset, split
 from uivnav.policy.loss import LossConfig, policy_loss
 from uivnav.policy.model import (
@@ -36,6 +37,7 @@ from uivnav.policy.model import (
     read_checkpoint,
     save_checkpoint,
 )
+from uivnav.policy.onnx_policy import policy_from_onnx
 
 PROFILES = {
     "tiny": {"backbone": "small_cnn", "epochs": 2},
@@ -65,7 +67,7 @@ class TrainConfig:
     flip: bool = False  # mirror frames + yaw labels; only for mirror-symmetric labellers
     bf16: bool = False  # bfloat16 autocast
     resume: bool = False  # continue from OUT's last epoch
-    init: str | None = None  # fine-tune from this policy checkpoint
+    init: str | None = None  # fine-tune from this policy: a checkpoint (.pt) or an export (.onnx)
     annotator: str | None = None  # train on this annotator's labels only (default: all)
     loss: LossConfig = field(default_factory=LossConfig)
     ir: IRSpec = field(default_factory=IRSpec)
@@ -168,9 +170,10 @@ def save_confusion_png(path: Path, matrix: np.ndarray, labels: list[str], title:
 
 
 def _load_init(path: Path):
-    """The policy to fine-tune from; a file that is no policy checkpoint is a one-line error."""
+    """The policy to fine-tune from (a checkpoint, or an export such as the shipped
+    ``policy.onnx``); a file that is neither is a one-line error."""
     try:
-        return load_checkpoint(path)
+        return policy_from_onnx(path) if path.suffix == ".onnx" else load_checkpoint(path)
     except UivnavError as exc:
         reason = str(exc)
         if "\n" in reason:  # torch's multi-line advice on a file weights_only loading refuses
@@ -236,6 +239,11 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             f"{str(source)!r} takes {model.config.width}×{model.config.height} IR, the dataset "
             f"has {w}×{h}"
         )
+    if source is not None and source.suffix == ".onnx" and not cfg.resume:
+        # training mode normalises by batch statistics: give the unfolded BatchNorms those of
+        # the training frames, or the first batches would compute another function
+        chunks = range(0, len(train), 256)
+        calibrate_batchnorm(model, (torch.from_numpy(train.ir[i : i + 256]) for i in chunks))
     device = ctx.device
     model.to(device)
     net_ddp = ctx.wrap(model)  # model itself for one process
