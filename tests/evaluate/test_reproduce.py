@@ -6,7 +6,8 @@ import pandas as pd
 import pytest
 
 from uivnav.cli import main
-from uivnav.evaluate.reproduce import ReproduceConfig, sha256
+from uivnav.evaluate.reproduce import FINE_TUNE_LR, ReproduceConfig, sha256
+from uivnav.policy.model import load_checkpoint
 
 STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock", "policy_data", "bc",
           "dagger", "models", "benchmark")  # fmt: skip
@@ -47,12 +48,33 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     assert kept["data_sizes"]["seg_rock_frames"] == manifest["data_sizes"]["seg_rock_frames"]
     report = (again / "report.md").read_text()
     assert "perception nets kept from" in report and "**depth**" not in report
-    # kept from a folder that kept them too: the manifest still names where they were trained
+    # kept from a folder that kept them too: the manifest still names where they were trained;
+    # and the policy fine-tuned from the first run's exported policy instead of from scratch
     chained = tmp_path / "chained"
-    argv = [*argv[:4], str(chained), *argv[5:-1], str(again / "models")]
+    start = out / "models" / "policy.onnx"
+    argv = [*argv[:4], str(chained), *argv[5:-1], str(again / "models"),
+            "--policy-init", str(start)]  # fmt: skip
     assert main(argv) == 0
-    origin = json.loads((chained / "models" / "manifest.json").read_text())["perception_from"]
-    assert origin == kept["perception_from"]
+    chained_manifest = json.loads((chained / "models" / "manifest.json").read_text())
+    assert chained_manifest["perception_from"] == kept["perception_from"]
+    assert chained_manifest["policy_init"]["sha256"] == sha256(start)
+    _, bc_meta = load_checkpoint(chained / "bc" / "policy.pt")
+    assert bc_meta.training["init"] == str(start) and bc_meta.training["lr"] == FINE_TUNE_LR
+    bc_stamp = json.loads((chained / "bc" / "stage.json").read_text())
+    assert bc_stamp["params"]["init"] == sha256(start)
+    assert "policy fine-tuned from" in (chained / "report.md").read_text()
+
+
+def test_policy_init_must_be_a_policy_file(tmp_path):
+    from uivnav.errors import UivnavError
+
+    for bad in (tmp_path / "nowhere.onnx", tmp_path / "policy.txt"):
+        bad.parent.mkdir(exist_ok=True)
+        if bad.suffix == ".txt":
+            bad.write_text("x")
+        with pytest.raises(UivnavError, match="is not a policy file"):
+            ReproduceConfig(policy_init=str(bad))
+    assert main(["reproduce", "--policy-init", str(tmp_path / "nowhere.pt")]) == 2
 
 
 def test_unknown_profile_is_refused():

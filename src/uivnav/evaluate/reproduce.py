@@ -10,7 +10,8 @@ Stages, in the data flow's order (each in its own folder under ``--out``):
 4. ``policy_data`` — survey frames on other generated oyster sites (with ``tanks``, walled
    test tanks too); their IR is built by the *trained* nets (what the policy sees in closed
    loop) and the expert labels them from the simulator's ground truth.
-5. ``bc`` — behaviour cloning of the policy on that IR.
+5. ``bc`` — behaviour cloning of the policy on that IR (from scratch, or with ``policy_init``
+   fine-tuning a given policy, e.g. the shipped one, at ``FINE_TUNE_LR``).
 6. ``dagger`` — DAgger rounds: the policy flies generated sites (and tanks) with the trained
    nets, the survey memory and the safety layer (as ``uivnav`` flies; the recorded IR is the
    seen IR), the confined-water expert labels what it saw by new OOI, the policy is retrained.
@@ -42,6 +43,7 @@ from uivnav.parallel.tasks import RayConfig, connect
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 NETS = ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx")  # a models folder's perception nets
 PERCEPTION_STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock")
+FINE_TUNE_LR = 3e-4  # the policy's learning rate with policy_init (from scratch: 1e-3)
 PERCEPTION_SIZES = ("depth_and_seg_oyster_frames", "seg_rock_frames")  # manifest data_sizes
 PERCEPTION_FIGURES = ("depth", "seg_oyster", "seg_rock")  # manifest validation
 
@@ -148,6 +150,10 @@ class ReproduceConfig:
     # a models folder (e.g. the shipped src/uivnav/models) whose perception nets to keep: the
     # perception stages are skipped and only the policy is trained, on those nets' IR
     perception_from: str | None = None
+    # a policy to fine-tune (a .pt checkpoint or an .onnx export, e.g. the shipped
+    # src/uivnav/models/policy.onnx) instead of training one from scratch; BC and DAgger then
+    # train at lr 3e-4 (FINE_TUNE_LR)
+    policy_init: str | None = None
     progress: bool = True  # progress bar on stderr
     command: str = ""
     ray: RayConfig | None = None  # datasets, DAgger and benchmark as Ray tasks (same results)
@@ -173,6 +179,12 @@ class ReproduceConfig:
                 raise UivnavError(
                     f"perception_from: cannot read {str(folder / 'manifest.json')!r} ({exc})"
                 ) from None
+        if self.policy_init is not None:
+            init = Path(self.policy_init)
+            if init.suffix not in (".pt", ".onnx") or not init.is_file():
+                raise UivnavError(
+                    f"policy_init {self.policy_init!r} is not a policy file (.pt or .onnx)"
+                )
 
 
 def _git_commit() -> str:
@@ -215,6 +227,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     net = partial(_net, root, cfg.perception_from)
     policy_tanks, dagger_tanks = (p.policy_tanks, p.dagger_tanks) if cfg.tanks else (0, 0)
     expert = ExpertConfig()  # the labeller; its settings are in the stamp, so new ones relabel
+    lr = {} if cfg.policy_init is None else {"lr": FINE_TUNE_LR}
+    tuned = {} if cfg.policy_init is None else {"init": sha256(Path(cfg.policy_init)), **lr}
     size = {"width": p.width, "height": p.height}
 
     def dataset(ooi: str, sites: int, frames: int, seed: int):
@@ -259,11 +273,13 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     def bc(folder: Path) -> dict:
         from uivnav.policy.train import TrainConfig, train_policy
 
+        resume = (folder / "checkpoints").is_dir()
         result = train_policy(TrainConfig(
             dataset=str(root / "policy_data"), out=str(folder), profile=p.policy_profile,
             epochs=p.policy_epochs, device=cfg.device, seed=cfg.seed, command=cfg.command,
             threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
-            progress=cfg.progress, resume=(folder / "checkpoints").is_dir(),
+            progress=cfg.progress, resume=resume, init=None if resume else cfg.policy_init,
+            **lr,
         ))  # fmt: skip
         return {"policy": str(Path(result.policy_path).resolve()), "metrics": result.metrics}
 
@@ -284,7 +300,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             depth_model=str(net("depth")),
             seg_model=str(net("seg_oyster")), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
-                   "bf16": cfg.bf16 and cfg.device == "cpu"},
+                   "bf16": cfg.bf16 and cfg.device == "cpu", **lr},
             command=cfg.command, progress=cfg.progress, ray=cfg.ray,
         ))  # fmt: skip
         return {"policy": str(Path(result.policy_path).resolve()), "rounds": result.rows}
@@ -330,11 +346,11 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
               "tanks": policy_tanks, "frames": p.policy_frames, "seed": cfg.seed,
               "expert": asdict(expert), **nets},
               () if kept else ("depth", "seg_oyster")),
-        Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs},
+        Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs, **tuned},
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
               "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
-              "memory": True, "shield": True}, ("bc",)),
+              "memory": True, "shield": True, **lr}, ("bc",)),
         Stage("models", models, nets, ("dagger",) if kept else
               ("depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
@@ -399,6 +415,11 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
         "validation": {**perception["validation"], "policy_bc": stamps["bc"]["result"]["metrics"]},
         "sha256": {name: sha256(folder / name) for name in names},
     }
+    if cfg.policy_init is not None:
+        manifest["policy_init"] = {
+            "file": str(Path(cfg.policy_init).resolve()), "sha256": sha256(Path(cfg.policy_init)),
+            "lr": FINE_TUNE_LR,
+        }  # fmt: skip
     if kept:  # where the nets were trained: a folder that kept its nets too names their origin
         manifest["perception_from"] = source.get("perception_from") or {
             "folder": str(Path(cfg.perception_from).resolve()),
@@ -439,6 +460,8 @@ def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
     if cfg.perception_from is not None:
         lines.append(f"- perception nets kept from `{cfg.perception_from}` (their figures: its "
                      "manifest, copied into `models/manifest.json`)")  # fmt: skip
+    if cfg.policy_init is not None:
+        lines.append(f"- policy fine-tuned from `{cfg.policy_init}` (lr {FINE_TUNE_LR:g})")
     for name in ("depth", "seg_oyster", "seg_rock", "bc"):
         if name in PERCEPTION_FIGURES and cfg.perception_from is not None:
             continue
