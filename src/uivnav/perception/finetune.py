@@ -87,7 +87,8 @@ def unfolded_state(proto, model, path: Path) -> dict:
     state, filled = model.state_dict(), set()
     weights = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
     nodes = [n for n in proto.graph.node if n.op_type == "Conv"]
-    convs = [(n, m) for n, m in model.named_modules() if isinstance(m, torch.nn.Conv2d)]
+    modules = dict(model.named_modules())
+    convs = [(n, m) for n, m in modules.items() if isinstance(m, torch.nn.Conv2d)]
     if len(nodes) != len(convs):
         raise UivnavError(f"{path}: {len(nodes)} Conv nodes, its architecture has {len(convs)}")
     for node, (name, conv) in zip(nodes, convs, strict=True):
@@ -103,7 +104,7 @@ def unfolded_state(proto, model, path: Path) -> dict:
             filled.add(f"{name}.bias")
             continue
         bn_name = name.rsplit(".", 1)[0] + ".1"  # conv, BatchNorm, ReLU blocks
-        bn = dict(model.named_modules()).get(bn_name)
+        bn = modules.get(bn_name)
         if not isinstance(bn, torch.nn.BatchNorm2d):
             raise UivnavError(f"{path}: no BatchNorm after {name}; cannot unfold this net")
         state[f"{bn_name}.weight"] = torch.ones(w.shape[0])

@@ -254,21 +254,17 @@ def _loss(
     gradient-matching term over pixels within 1.5 × the usable range; "log-berhu" takes berHu
     of log depth over pixels with a true depth."""
     out = out.float()
-    if kind == "depth" and cfg is not None and cfg.depth_loss == "log-berhu":
-        valid = y > 0
-        log_out, log_y = out.clamp_min(LOG_FLOOR_M).log(), y.clamp_min(LOG_FLOOR_M).log()
-        if not ctx.active:
-            return berhu_loss(log_out, log_y, valid)
-        return berhu_loss(log_out, log_y, valid, batch_max=ctx.max) * ctx.share(len(y))
-    geometry = out.new_zeros(())
-    if kind == "depth" and cfg is not None and cfg.depth_loss == "berhu+grad":
+    if kind != "depth":
+        return soft_jaccard_loss(out, y, batch_sum=ctx.all_sum)
+    depth_loss = "berhu" if cfg is None else cfg.depth_loss
+    pred, target, mask = out, y, None
+    if depth_loss == "log-berhu":
+        pred, target, mask = out.clamp_min(LOG_FLOOR_M).log(), y.clamp_min(LOG_FLOOR_M).log(), y > 0
+    loss = berhu_loss(pred, target, mask, batch_max=ctx.max)
+    if depth_loss == "berhu+grad":
         near = (y > 0) & (y <= 1.5 * cfg.usable_range_m)
-        geometry = cfg.grad_weight * gradient_matching_loss(out, y, near)
-    if not ctx.active:
-        return berhu_loss(out, y) + geometry if kind == "depth" else soft_jaccard_loss(out, y)
-    if kind == "depth":
-        return (berhu_loss(out, y, batch_max=ctx.max) + geometry) * ctx.share(len(y))
-    return soft_jaccard_loss(out, y, batch_sum=ctx.all_sum)
+        loss = loss + cfg.grad_weight * gradient_matching_loss(out, y, near)
+    return loss * ctx.share(len(y))
 
 
 def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
