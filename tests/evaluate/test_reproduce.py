@@ -23,6 +23,9 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     for name, digest in manifest["sha256"].items():
         assert sha256(out / "models" / name) == digest
     assert manifest["perception"]["rock"]["seg"] == "seg_rock.onnx"
+    assert manifest["data_sizes"]["depth_and_seg_oyster_frames"] == (2 + 1) * 6  # a tank too
+    depth_train = json.loads((out / "depth" / "stage.json").read_text())
+    assert depth_train["params"]["perception_obstacle_weight"] == 2.0
     rows = pd.read_csv(out / "benchmark" / "results" / "metrics.csv")
     assert {"uivnav", "uivnav-gt-ir", "expert", "bcd", "bb"} <= set(rows["method"])
     assert set(rows["site"]) == {"e_shape", "rock_reef"}
@@ -115,18 +118,22 @@ def test_tanks_change_only_the_policy_stages(tmp_path):
 def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
     from dataclasses import replace
 
-    from uivnav.evaluate.reproduce import PROFILES, build_stages
+    from uivnav.evaluate.reproduce import PROFILES, Profile, build_stages
 
     def params(profile):
         cfg = ReproduceConfig(profile=profile, out=str(tmp_path))
         return {s.name: s.params for s in build_stages(cfg)}
 
-    quick, dr = params("quick"), params("quick_dr")
-    assert "perception_randomize" not in quick["data_oyster"]  # stamps of older runs hold
+    PROFILES["_default"] = Profile()  # the recipe of the runs made before the recipe fields
+    try:
+        plain, dr = params("_default"), params("quick_dr")
+    finally:
+        del PROFILES["_default"]
+    assert "perception_randomize" not in plain["data_oyster"]  # stamps of older runs hold
     assert dr["data_oyster"]["perception_randomize"] is True
     assert dr["data_rock"]["perception_altitude_m"] == (1.2, 8.0)
-    assert dr["depth"] == quick["depth"]  # the training recipe is the shipped one
-    changed = {name for name in quick if quick[name] != dr[name]}
+    assert dr["depth"] == plain["depth"]  # the training recipe is the default one
+    changed = {name for name in plain if plain[name] != dr[name]}
     assert changed == {"data_oyster", "data_rock"}  # the nets follow through their deps
     aug = replace(PROFILES["quick_dr"], perception_augment=True, perception_depth_loss="berhu+grad")
     PROFILES["_aug"] = aug
@@ -136,3 +143,11 @@ def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
         del PROFILES["_aug"]
     assert stages["depth"]["perception_depth_loss"] == "berhu+grad"
     assert stages["seg_rock"]["perception_augment"] is True
+    # quick: the shipped depth net's recipe, walled tanks in the oyster data and obstacle
+    # pixels counted twice in the depth loss (the segmentation stamps keep the default)
+    quick = params("quick")
+    assert quick["data_oyster"]["perception_tanks"] == 16  # walls in view for the depth net
+    assert "perception_near_share" not in quick["data_oyster"]  # measured, not the recipe
+    assert quick["depth"]["perception_obstacle_weight"] == 2.0
+    assert quick["data_rock"] == plain["data_rock"] and quick["seg_rock"] == plain["seg_rock"]
+    assert "perception_obstacle_weight" not in quick["seg_oyster"]

@@ -31,6 +31,7 @@ def _table(root, text: str):
         ("frame_id,max_range_m\n0,-3\n", False, r"column max_range_m: '-3' is not a positive"),
         ("frame_id\n../../outside/secret\n", False, r"column frame_id: '\.\./\.\./outside/secret'"),
         ("frame_id,seed\n0,1.5\n", False, r"column seed: '1\.5' is not an integer"),
+        ("frame_id,near_obstacle\n0,1\n1,2\n", False, r"row 2, column near_obstacle: '2' is not 0"),
         ("world\nw0\n", False, "has no frame_id column"),
         ("", False, r"is empty"),
         ("frame_id,a\n0,1,2,3\n", False, "row 1 has 4 fields, the header 2"),

@@ -42,12 +42,18 @@ def test_obstacle_metrics_hand_computed():
     gt = np.array([[2.0, 4.0, 5.0, 20.0]], np.float32)
     pred = np.array([[2.0, 6.0, 4.0, 1.0]], np.float32)
     seg = np.array([[2, 2, 2, 2]], np.uint8)  # the 20 m pixel is beyond the usable range
-    m.add(pred, gt, seg)
-    m.add(pred, gt, np.zeros_like(seg))  # no obstacle pixels: nothing counted
+    m.add(pred, gt, seg == 2)
+    m.add(pred, gt, np.zeros_like(seg) == 2)  # no obstacle pixels: nothing counted
     s = m.summary()
     assert s["pixels"] == 3
     assert s["abs_rel"] == pytest.approx((0 + 0.5 + 0.2) / 3)
     assert s["too_far"] == pytest.approx(1 / 3)  # 6 m for 4 m: farther than 1.25×
+    bands = s["by_range_m"]  # true ranges 2 m (0–2 band, right-closed), 4 m (2–4) and 5 m
+    assert list(bands) == ["0-2", "2-4", "4-7", "7-10"]
+    assert bands["0-2"] == {"pixels": 1, "too_far": 0.0}
+    assert bands["2-4"] == {"pixels": 1, "too_far": 1.0}
+    assert bands["4-7"] == {"pixels": 1, "too_far": 0.0}
+    assert bands["7-10"] == {"pixels": 0, "too_far": None}
     assert s["delta1"] == pytest.approx(1 / 3)  # 5 m for 4 m is 1.25×, not below
 
 

@@ -1,9 +1,13 @@
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 from PIL import Image
 
 from uivnav.errors import UivnavError
+from uivnav.io.frames import read_frames
 from uivnav.perception.dataset import (
     DatasetConfig,
     FrameDataset,
@@ -33,6 +37,8 @@ def test_dataset_folder_format(tiny_dataset):
     data = FrameDataset(tiny_dataset, task="depth").load()
     assert tuple(data.rgb.shape) == (9, 3, 24, 32) and data.target.dtype.is_floating_point
     assert float(data.target.max()) <= 20.0
+    seg = np.stack([np.array(Image.open(tiny_dataset / "seg" / f"{i:06d}.png")) for i in range(9)])
+    assert torch.equal(data.obstacle[:, 0], torch.from_numpy(seg == OBSTACLE))  # its loss weight
 
 
 def test_same_seed_same_frames_and_resume(tmp_path, tiny_dataset, dataset_config):
@@ -70,6 +76,26 @@ def test_tanks_come_after_the_sites(tmp_path, tiny_dataset, dataset_config):
     assert (tank["z_m"] > 0).all() and (tank["altitude_m"] >= 0.3).all()
     make_dataset(dataset_config(root, sites=1, tanks=2, frames=2))  # one more tank is appended
     assert list(pd.read_csv(root / "frames.csv")["world"].iloc[4:]) == ["tank_s1_0002"] * 2
+
+
+def test_near_share_faces_obstacles_and_keeps_the_other_frames(tmp_path, dataset_config):
+    base = make_dataset(dataset_config(tmp_path / "a", sites=1, tanks=1, frames=6))
+    cfg = dataset_config(tmp_path / "b", sites=1, tanks=1, frames=6, near_share=0.5)
+    near = make_dataset(cfg)
+    a, b = read_frames(base), read_frames(near)
+    moved = b["near_obstacle"] == 1
+    assert 0 < moved.sum() < len(b) and "near_obstacle" not in a.columns
+    pose = ["x_m", "y_m", "z_m", "heading_deg", "pitch_deg"]
+    pd.testing.assert_frame_equal(a.loc[~moved, pose], b.loc[~moved, pose])  # the rest as before
+    for fid in b.loc[moved, "frame_id"]:  # an obstacle fills part of the frame, close
+        seg = np.asarray(Image.open(near / "seg" / f"{int(fid):06d}.png"))
+        depth = np.asarray(Image.open(near / "depth" / f"{int(fid):06d}.png")) / 1000.0
+        close = (seg == OBSTACLE) & (depth > 0) & (depth < 4.0)
+        assert close.mean() > 0.05, fid
+    again = make_dataset(replace(cfg, out=str(tmp_path / "c")))  # same seed, same frames
+    pd.testing.assert_frame_equal(read_frames(again), b)
+    with pytest.raises(UivnavError, match="near_share"):
+        DatasetConfig(near_share=1.5)
 
 
 def test_resume_refuses_another_run(tmp_path, tiny_dataset, dataset_config):

@@ -99,6 +99,9 @@ def test_bad_train_config():
         TrainConfig(task="pose")
     with pytest.raises(UivnavError, match="lr_decay"):
         TrainConfig(lr_decay="linear")
+    for bad in (0.5, float("nan"), 1000.0):
+        with pytest.raises(UivnavError, match="obstacle_weight"):
+            TrainConfig(obstacle_weight=bad)
 
 
 @pytest.mark.parametrize("loss", ["berhu+grad", "log-berhu"])
@@ -130,3 +133,35 @@ def test_log_berhu_counts_an_error_relative_to_the_true_range():
     pred = near * 1.2
     pred[..., 0, 0] = 19.0
     assert _loss("depth", pred, holed, single, cfg).item() == pytest.approx(loss_near.item())
+
+
+def test_obstacle_weight_counts_obstacle_pixels_more():
+    single = Dist()
+    truth = torch.full((1, 1, 4, 4), 2.0)
+    obstacle = torch.zeros_like(truth, dtype=torch.bool)
+    obstacle[..., :, 0] = True  # a pillar: the first column, 4 of 16 pixels
+    pred = truth.clone()
+    pred[obstacle] = 4.0  # the pillar given the depth behind it
+    plain = _loss("depth", pred, truth, single, TrainConfig(), obstacle)
+    weighted = _loss("depth", pred, truth, single, TrainConfig(obstacle_weight=5.0), obstacle)
+    # the same per-pixel losses, counted 5 : 1 → weighted mean 5·4 / (5·4 + 12) of the pillar's
+    assert weighted.item() == pytest.approx(plain.item() * 16 / 4 * 20 / 32)
+    # weight 1 is the plain mean; without an obstacle mask the weight changes nothing
+    assert _loss("depth", pred, truth, single, TrainConfig(obstacle_weight=1.0), obstacle) == plain
+    assert _loss("depth", pred, truth, single, TrainConfig(obstacle_weight=5.0)) == plain
+
+
+def test_training_scores_obstacle_pixels(tmp_path, synthetic):
+    data, val = synthetic(16, "depth"), synthetic(8, "depth", seed=1)
+    for split in (data, val):  # the left quarter of every frame is an obstacle
+        split.obstacle = torch.zeros_like(split.target, dtype=torch.bool)
+        split.obstacle[..., :8] = True
+    x, _, obstacle = data.batch(torch.arange(2), torch.tensor([True, False]))
+    assert obstacle[0, 0, :, -8:].all() and not obstacle[0, 0, :, :-8].any()  # flipped too
+    assert obstacle[1, 0, :, :8].all()
+    net = preset("tiny", "depth", input_size=(24, 32))
+    res = fit(_cfg(tmp_path, "depth", epochs=1, obstacle_weight=5.0), net, data, val)
+    last = res.history[-1]
+    assert 0.0 <= last["obstacle_too_far"] <= 1.0 and last["obstacle_abs_rel"] > 0
+    _, info = load_checkpoint(res.checkpoint, kind="depth")
+    assert info.train["config"]["obstacle_weight"] == 5.0

@@ -233,6 +233,10 @@ def _eval(args: EvalArgs) -> int:
             f"({o['pixels']}): AbsRel {o['abs_rel']:.3f}, δ<1.25 {o['delta1']:.3f}, predicted "
             f"too far (>1.25×) {o['too_far']:.3f}"
         )
+        bands = ", ".join(
+            f"{band} m {b['too_far']:.3f}" for band, b in o["by_range_m"].items() if b["pixels"]
+        )
+        print(f"obstacle pixels too far by true range: {bands or 'none'}")
     if args.json:
         write_json(args.json, res)
     return 0

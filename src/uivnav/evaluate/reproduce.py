@@ -55,6 +55,8 @@ class Profile:
     width: int = 160
     height: int = 120
     perception_sites: int = 24
+    perception_tanks: int = 0  # walled test tanks in the oyster perception data, after the sites
+    perception_near_share: float = 0.0  # share of those frames posed near an obstacle
     perception_frames: int = 50  # per site
     rock_sites: int = 24
     perception_preset: str = "quick"
@@ -66,6 +68,7 @@ class Profile:
     perception_altitude_m: tuple[float, float] = (2.0, 8.0)
     perception_augment: bool = False
     perception_depth_loss: str = "berhu"
+    perception_obstacle_weight: float = 1.0  # depth loss weight of obstacle pixels
     policy_sites: int = 60
     policy_tanks: int = 12  # walled test tanks in the policy data with --tanks, besides the reefs
     policy_frames: int = 80  # per site
@@ -87,9 +90,11 @@ PROFILES = {
         width=64,
         height=48,
         perception_sites=2,
+        perception_tanks=1,
         perception_frames=6,
         rock_sites=2,
         perception_preset="tiny",
+        perception_obstacle_weight=2.0,
         perception_epochs=1,
         policy_sites=2,
         policy_tanks=1,
@@ -105,7 +110,9 @@ PROFILES = {
         benchmark_scenarios=("e_shape", "rock_reef"),
         benchmark_budget_m=12.0,
     ),  # fmt: skip
-    "quick": Profile(),
+    # the shipped oyster nets' recipe: walled tanks in view, obstacle pixels counted twice in
+    # the depth loss (docs/perception/README.md, near range)
+    "quick": Profile(perception_tanks=16, perception_obstacle_weight=2.0),
     "quick_dr": Profile(  # issue #23's best measured recipe: DR data, no aug, plain berHu
         perception_randomize=True,
         perception_altitude_m=(1.2, 8.0),
@@ -231,14 +238,14 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     tuned = {} if cfg.policy_init is None else {"init": sha256(Path(cfg.policy_init)), **lr}
     size = {"width": p.width, "height": p.height}
 
-    def dataset(ooi: str, sites: int, frames: int, seed: int):
+    def dataset(ooi: str, sites: int, frames: int, seed: int, tanks: int = 0, near: float = 0.0):
         def run(folder: Path) -> dict:
             make_dataset(DatasetConfig(
-                out=str(folder), sites=sites, frames=frames, ooi=ooi, seed=seed,
+                out=str(folder), sites=sites, tanks=tanks, frames=frames, ooi=ooi, seed=seed,
                 progress=cfg.progress, ray=cfg.ray, randomize=p.perception_randomize,
-                altitude_m=p.perception_altitude_m, **size,
+                altitude_m=p.perception_altitude_m, near_share=near, **size,
             ))  # fmt: skip
-            return {"frames": sites * frames, "sites": sites}
+            return {"frames": (sites + tanks) * frames, "sites": sites, "tanks": tanks}
 
         return run
 
@@ -250,6 +257,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
                 threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
                 progress=cfg.progress, command=cfg.command, augment=p.perception_augment,
                 depth_loss=p.perception_depth_loss,
+                obstacle_weight=p.perception_obstacle_weight if task == "depth" else 1.0,
             ))  # fmt: skip
             print(result.report())
             return {"onnx": str(Path(result.onnx).resolve()), "metrics": result.metrics}
@@ -334,12 +342,16 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     nets = {"nets": {n: sha256(Path(cfg.perception_from) / n) for n in NETS}} if kept else {}
     stages = [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
-                                     cfg.seed + 1000), {**size, "sites": p.perception_sites,
-                                     "frames": p.perception_frames, "seed": cfg.seed, **drawn}),
+                                     cfg.seed + 1000, p.perception_tanks,
+                                     p.perception_near_share),
+              {**size, "sites": p.perception_sites, "frames": p.perception_frames,
+               "seed": cfg.seed, **drawn,
+               **changed("perception_tanks", "perception_near_share")}),
         Stage("data_rock", dataset("rock", p.rock_sites, p.perception_frames, cfg.seed + 2000),
               {**size, "sites": p.rock_sites, "frames": p.perception_frames, "seed": cfg.seed,
                **drawn}),
-        Stage("depth", perception("depth", "data_oyster", None), perc, ("data_oyster",)),
+        Stage("depth", perception("depth", "data_oyster", None),
+              {**perc, **changed("perception_obstacle_weight")}, ("data_oyster",)),
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,

@@ -44,6 +44,7 @@ INT_COLUMNS = ("site_index", "site_seed", "seed")
 SIZE_COLUMNS = ("width", "height")  # positive integers (pixels)
 FLOAT_COLUMNS = (*POSE_COLUMNS, *WATER_COLUMNS[1:], "max_range_m")  # finite; may be empty
 DR_PREFIX = "dr_"  # optional domain-randomization parameters (finite numbers), after COLUMNS
+NEAR_COLUMN = "near_obstacle"  # optional, 0/1: the pose was moved to face an obstacle
 MAX_SIZE_PX = 65535
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -142,6 +143,12 @@ def _typed(path: Path, df, integer_ids: bool):
     for col in INT_COLUMNS + SIZE_COLUMNS:
         if col in df.columns:
             df[col] = _integers(path, col, df[col], positive=col in SIZE_COLUMNS)
+    if NEAR_COLUMN in df.columns:
+        near = _integers(path, NEAR_COLUMN, df[NEAR_COLUMN])
+        bad = np.flatnonzero((near != 0) & (near != 1))
+        if len(bad):
+            raise _bad(path, int(bad[0]), NEAR_COLUMN, df[NEAR_COLUMN].iloc[bad[0]], "0 or 1")
+        df[NEAR_COLUMN] = near
     for col in FLOAT_COLUMNS:
         if col in df.columns:
             df[col] = _floats(path, col, df[col], positive=col == "max_range_m")
@@ -175,9 +182,10 @@ def append_frames(root: str | Path, rows: Sequence[dict]) -> None:
     def cells(first: bytes) -> tuple[list[str], list[list[str]]]:
         if first:
             header = first.decode("utf-8", "replace").split(",")
-        else:  # a new file: COLUMNS, then the rows' own dr_* columns in first-seen order
+        else:  # a new file: COLUMNS, near_obstacle if given, the dr_* columns in first-seen order
+            near = [NEAR_COLUMN] if any(NEAR_COLUMN in r for r in rows) else []
             extra = [k for r in rows for k in r if k.startswith(DR_PREFIX)]
-            header = list(COLUMNS) + list(dict.fromkeys(extra))
+            header = list(COLUMNS) + near + list(dict.fromkeys(extra))
         if "frame_id" not in header:
             raise UivnavError(f"{path} has no frame_id column; use a new dataset folder")
         out = [[_csv_value(r.get(c)) for c in header] for r in rows]

@@ -24,6 +24,7 @@ from uivnav.files import save_png
 from uivnav.io.frames import FRAMES_CSV, WATER_FIELDS, append_frames, read_frames
 from uivnav.io.images import read_depth, read_rgb, read_seg
 from uivnav.io.layout import frame_path, make_folders, write_frame
+from uivnav.io.sitemap import OBSTACLE
 from uivnav.parallel.tasks import RayConfig
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 
@@ -49,6 +50,9 @@ class DatasetConfig:
     max_pitch_deg: float = 15.0  # largest camera pitch, deg
     step_m: tuple[float, float] = (0.5, 1.5)  # step range of the random survey walk, m
     clearance_m: float = 1.0  # horizontal distance kept from obstacles
+    # share of each site's frames posed facing an obstacle 0.4–2.5 m away (the range the safety
+    # layer must read; the survey walk keeps clearance_m), drawn from their own generator
+    near_share: float = 0.0
     progress: bool = True  # progress bar on stderr
     ray: RayConfig | None = None  # render each site as a Ray task there (docs/scale-out.md)
     # domain randomization (Tobin et al. 2017): materials, light, water and camera drawn per
@@ -84,6 +88,9 @@ class DatasetConfig:
             raise UivnavError(f"altitude_m must be (low, high) with 0.3 ≤ low ≤ high, got {lo, hi}")
         if not 0 <= self.max_pitch_deg <= 60:
             raise UivnavError(f"max_pitch_deg must be in [0, 60], got {self.max_pitch_deg}")
+        near = self.near_share
+        if not (isinstance(near, int | float) and 0.0 <= near <= 1.0):
+            raise UivnavError(f"near_share must be in [0, 1], got {near!r}")
         if not 0 <= self.clearance_m < math.inf:
             raise UivnavError(f"clearance_m must be ≥ 0, got {self.clearance_m}")
         if not 0 < self.step_m[0] <= self.step_m[1] < math.inf:
@@ -198,7 +205,7 @@ class FrameDataset:
         sizes = set(zip(self.frames["width"], self.frames["height"], strict=True))
         if len(sizes) != 1:
             raise UivnavError(f"dataset {self.root} mixes image sizes {sorted(sizes)}")
-        rgbs, targets, depths = [], [], []
+        rgbs, targets, depths, obstacles = [], [], [], []
         ranged = self.task == "depth" or self.has("depth")  # masks of own footage: no depth
         for i in tqdm(range(len(self)), desc=desc, disable=not progress, leave=False):
             if not ranged:
@@ -209,13 +216,15 @@ class FrameDataset:
             rgbs.append(rgb)
             if self.task == "depth":
                 targets.append(depth)
+                obstacles.append(seg == OBSTACLE)
             else:
                 targets.append((seg == 1).astype(np.uint8))
                 depths.append(depth.astype(np.float16))
         rgb_t = torch.from_numpy(np.stack(rgbs)).permute(0, 3, 1, 2).contiguous()
         target_t = torch.from_numpy(np.stack(targets)[:, None])
         depth_m = torch.from_numpy(np.stack(depths)[:, None]) if depths else None
-        return Tensors(rgb_t, target_t, self.sites(), depth_m)
+        obstacle = torch.from_numpy(np.stack(obstacles)[:, None]) if obstacles else None
+        return Tensors(rgb_t, target_t, self.sites(), depth_m, obstacle)
 
 
 def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int) -> list:
@@ -226,7 +235,6 @@ def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int
     from scipy import ndimage
 
     from uivnav.sim.vehicle import Pose
-    from uivnav.sim.world import OBSTACLE
 
     lo, hi = cfg.altitude_m
     max_pitch = math.radians(cfg.max_pitch_deg)
@@ -304,13 +312,60 @@ def _site(cfg: DatasetConfig, index: int, site_seed: int):
     return generate_tank(rng, ooi=cfg.ooi, name=name)
 
 
+NEAR_RANGE_M = (0.4, 2.5)  # distance of a near-obstacle pose from the obstacle's edge
+
+
+def _near_obstacle_poses(
+    site, cfg: DatasetConfig, poses: list, index: int
+) -> tuple[list, set[int]]:
+    """``poses`` with a ``cfg.near_share`` of them (each frame drawn by its own generator, so
+    the others stay as they were) moved to face an obstacle edge from ``NEAR_RANGE_M`` away,
+    heading at it ±20°, at an altitude where the obstacle is in the vehicle's path; and the
+    indices moved. A site without obstacles keeps its poses."""
+    from dataclasses import replace
+
+    from scipy import ndimage
+
+    obstacle = site.classes == OBSTACLE
+    edges = np.argwhere(obstacle & ~ndimage.binary_erosion(obstacle))
+    if len(edges) == 0:
+        return poses, set()
+    xs, ys = site.cell_centres()
+    free = ndimage.distance_transform_edt(~obstacle) * site.resolution_m
+    lo, hi = cfg.altitude_m
+    out, moved = list(poses), set()
+    for j in range(len(poses)):
+        rng = np.random.default_rng([cfg.seed, index, 505, j])
+        if rng.random() >= cfg.near_share:
+            continue
+        for _attempt in range(20):
+            row, col = edges[int(rng.integers(len(edges)))]
+            bearing = float(rng.uniform(0, 2 * math.pi))  # from the edge out into the water
+            dist = float(rng.uniform(*NEAR_RANGE_M))
+            x = float(xs[col]) + dist * math.cos(bearing)
+            y = float(ys[row]) + dist * math.sin(bearing)
+            if not (0.5 <= x < site.width_m - 0.5 and 0.5 <= y < site.height_m - 0.5):
+                continue
+            if free[site.cell(x, y)] < 0.5 * NEAR_RANGE_M[0]:
+                continue
+            top = float(site.relief[row, col]) + site.obstacle_height_m  # in the path below it
+            floor = float(site.surface_height(x, y))
+            alt = float(rng.uniform(lo, hi))
+            z = min(floor + alt, top - 0.2, site.water_depth_m - 0.3)
+            z = max(z, floor + 0.3)
+            heading = (bearing + math.pi + rng.normal(0, math.radians(20))) % (2 * math.pi)
+            pitch = math.radians(float(rng.uniform(-cfg.max_pitch_deg, cfg.max_pitch_deg)))
+            out[j] = replace(poses[j], x=x, y=y, z=z, heading=heading, pitch=pitch)
+            moved.add(j)
+            break
+    return out, moved
+
+
 def _add_pillars(site, poses: list, rng: np.random.Generator, count: int, clearance: float):
     """``site`` with up to ``count`` extra pillars (discs or square posts 0.2–1 m across,
     at 1.5–7 m in front of survey poses), each at least ``clearance`` from every pose and 1.5
     m from the start: near vertical obstacles of the frames' own colours, for the depth net."""
     from dataclasses import replace
-
-    from uivnav.sim.world import OBSTACLE
 
     classes = site.classes.copy()
     xs, ys = site.cell_centres()
@@ -373,6 +428,9 @@ def _render_site(job: tuple[DatasetConfig, int, int]) -> list[tuple]:
     site = _site(cfg, i, site_seed)
     water = random_water(site_rng)
     poses = survey_trajectory(site, cfg, site_rng, cfg.frames)
+    near: set[int] = set()
+    if cfg.near_share > 0:
+        poses, near = _near_obstacle_poses(site, cfg, poses, i)
     dr_rng = np.random.default_rng([cfg.seed, i, 303])  # its own stream: default draws unchanged
     dr_on = cfg.randomize and dr_rng.random() < cfg.randomize_share
     site_dr: dict[str, float] = {}
@@ -392,6 +450,8 @@ def _render_site(job: tuple[DatasetConfig, int, int]) -> list[tuple]:
         frame_seed = int(np.random.default_rng([cfg.seed, i, 202, j]).integers(1 << 31))
         alt = altitude(site, poses[j])
         row = _row(None, site, i, site_seed, frame_seed, poses[j], alt, water, camera)
+        if cfg.near_share > 0:
+            row["near_obstacle"] = int(j in near)
         if cfg.randomize:  # every row of a randomized dataset has every dr_* column
             row.update(dict.fromkeys(dr_columns()))
         if dr_on:

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from uivnav.errors import UivnavError, require_positive
+from uivnav.io.sitemap import OBSTACLE
 from uivnav.perception.ir import DEFAULT_CMAP, segdepth
 from uivnav.perception.onnx_io import read_metadata, session
 
@@ -273,33 +274,52 @@ def _check_rgb(rgb) -> np.ndarray:
 # --- measuring: quality on a dataset, a picture per stage ---------------------------------
 
 
+# inner edges of the obstacle range bands, m: within 2 m is the safety layer's stopping distance
+OBSTACLE_BANDS_M = (2.0, 4.0, 7.0)
+
+
 class ObstacleDepthMetrics:
     """Depth on obstacle pixels (seg 2) within the usable range: AbsRel, δ<1.25 and the share
     predicted farther than 1.25× the truth — the dangerous error (the vehicle thinks it has
-    room)."""
+    room) — overall and per band of true range (``OBSTACLE_BANDS_M`` to the usable range),
+    since the nearest obstacles are the ones the safety layer must see."""
 
     def __init__(self, usable_range_m: float) -> None:
         self.usable = usable_range_m
         self.n = 0
         self.abs_rel = self.too_far = self.delta1 = 0.0
+        self.edges = np.array([0.0, *(e for e in OBSTACLE_BANDS_M if e < usable_range_m)])
+        self.band_n = np.zeros(len(self.edges), np.int64)
+        self.band_far = np.zeros(len(self.edges), np.int64)
 
-    def add(self, pred: np.ndarray, gt: np.ndarray, seg: np.ndarray) -> None:
-        valid = (seg == 2) & (gt > 0) & (gt <= self.usable)
+    def add(self, pred: np.ndarray, gt: np.ndarray, obstacle: np.ndarray) -> None:
+        """Count the pixels where ``obstacle`` (bool, the shape of ``gt``) is true."""
+        valid = obstacle & (gt > 0) & (gt <= self.usable)
         p = np.maximum(pred[valid].astype(np.float64), 1e-3)
         g = gt[valid].astype(np.float64)
+        far = p > 1.25 * g
         self.n += int(g.size)
         self.abs_rel += float((np.abs(p - g) / g).sum())
-        self.too_far += float((p > 1.25 * g).sum())
+        self.too_far += float(far.sum())
         self.delta1 += float((np.maximum(p / g, g / p) < 1.25).sum())
+        band = np.searchsorted(self.edges, g, side="left") - 1  # (edge_k, edge_k+1]
+        self.band_n += np.bincount(band, minlength=len(self.edges))
+        self.band_far += np.bincount(band[far], minlength=len(self.edges))
 
     def summary(self) -> dict:
         n = max(self.n, 1)
+        tops = [*self.edges[1:], self.usable]
+        bands = {
+            f"{lo:g}-{hi:g}": {"pixels": int(k), "too_far": float(f / k) if k else None}
+            for lo, hi, k, f in zip(self.edges, tops, self.band_n, self.band_far, strict=True)
+        }
         return {
             "abs_rel": self.abs_rel / n,
             "too_far": self.too_far / n,
             "delta1": self.delta1 / n,
             "usable_range_m": self.usable,
             "pixels": self.n,
+            "by_range_m": bands,
         }
 
 
@@ -333,7 +353,7 @@ def evaluate_perception(
             pd_, ps = perception.predict(rgb, (depth, seg))
             gt_d = torch.from_numpy(depth)
             dm.add(torch.from_numpy(pd_), gt_d)
-            om.add(pd_, depth, seg)
+            om.add(pd_, depth, seg == OBSTACLE)
         else:
             rgb, seg = ds.read_rgb(i), ds.read_seg(i)
             pd_, ps = perception.predict(rgb)

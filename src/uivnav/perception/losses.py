@@ -12,23 +12,29 @@ def berhu_loss(
     target: torch.Tensor,
     mask: torch.Tensor | None = None,
     batch_max: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Reverse Huber loss, mean over (valid) pixels.
+    """Reverse Huber loss, mean over (valid) pixels, or weighted mean with ``weight``.
 
     ``B(x) = |x|`` for ``|x| ≤ c`` and ``(x² + c²) / (2c)`` beyond, with ``c = 0.2 · max|x|``
     over the batch (Laina et al. 2016); ``c`` is treated as a constant (no gradient).
     ``batch_max`` turns this share's max into the whole batch's (data-parallel training).
+    ``weight`` (the shape of ``pred``, ≥ 0) counts each pixel that many times.
     """
     residual = pred - target
     if mask is not None:
         residual = residual[mask]
+        weight = None if weight is None else weight[mask]
     if residual.numel() == 0:
         return pred.sum() * 0.0
     abs_r = residual.abs()
     top = abs_r.max().detach()
     c = (0.2 * (top if batch_max is None else batch_max(top))).clamp_min(1e-6)
     quad = (residual * residual + c * c) / (2.0 * c)
-    return torch.where(abs_r <= c, abs_r, quad).mean()
+    loss = torch.where(abs_r <= c, abs_r, quad)
+    if weight is None:
+        return loss.mean()
+    return (loss * weight).sum() / weight.sum().clamp_min(1e-12)
 
 
 def soft_jaccard_loss(

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from uivnav.errors import UivnavError
 from uivnav.parallel.ddp import Dist, is_main_process, setup
+from uivnav.perception.infer import ObstacleDepthMetrics
 from uivnav.perception.losses import berhu_loss, gradient_matching_loss, soft_jaccard_loss
 from uivnav.perception.nets import (
     KINDS,
@@ -73,6 +74,7 @@ class TrainConfig:
     augment: bool = False  # photometric camera-response augmentation (perception/augment.py)
     depth_loss: str = "berhu"  # berhu (metres) | berhu+grad (+ MiDaS gradient term) | log-berhu
     grad_weight: float = 1.0  # weight of the gradient-matching term (--depth-loss berhu+grad)
+    obstacle_weight: float = 1.0  # depth loss: each obstacle pixel (seg 2) counts this many times
     progress: bool = True  # progress bar on stderr
     usable_range_m: float = USABLE_RANGE_M  # range of the validation metrics, m
     command: str = ""
@@ -107,6 +109,9 @@ class TrainConfig:
         w = self.grad_weight
         if not (isinstance(w, int | float) and math.isfinite(w) and 0 <= w <= 100):
             raise UivnavError(f"grad_weight must be a number in [0, 100], got {w!r}")
+        w = self.obstacle_weight
+        if not (isinstance(w, int | float) and math.isfinite(w) and 1 <= w <= 100):
+            raise UivnavError(f"obstacle_weight must be a number in [1, 100], got {w!r}")
 
     @property
     def n_epochs(self) -> int:
@@ -230,29 +235,44 @@ def evaluate(
     model.eval()
     depth = model.config.kind == "depth"
     acc = DepthMetrics(usable_range_m) if depth else SegMetrics(usable_range_m)
+    obstacles = ObstacleDepthMetrics(usable_range_m) if data.obstacle is not None else None
     for start in range(0, len(data), batch_size):
         idx = torch.arange(start, min(start + batch_size, len(data)))
-        x, y = data.batch(idx, device=device)
+        x, y, obstacle = data.batch(idx, device=device)
         if depth:
-            acc.add(model(x), y)
+            pred = model(x)
+            acc.add(pred, y)
+            if obstacles is not None:
+                obstacles.add(pred.float().cpu().numpy(), y.cpu().numpy(), obstacle.cpu().numpy())
         else:
             d = None if data.depth_m is None else data.depth_m[idx].to(device).float()
             acc.add(model(x), y, d)
     model.train(was_training)
-    return acc.summary()
+    summary = acc.summary()
+    if obstacles is not None and depth:
+        o = obstacles.summary()
+        summary.update({f"obstacle_{k}": o[k] for k in ("abs_rel", "delta1", "too_far")})
+    return summary
 
 
 # --- the loop --------------------------------------------------------------------------------
 
 
 def _loss(
-    kind: str, out: torch.Tensor, y: torch.Tensor, ctx: Dist, cfg: TrainConfig | None = None
+    kind: str,
+    out: torch.Tensor,
+    y: torch.Tensor,
+    ctx: Dist,
+    cfg: TrainConfig | None = None,
+    obstacle: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The loss of this process's share, scaled so that the data-parallel average of the
     gradients is the global batch's (one process: the plain loss). With ``cfg.depth_loss``
     "berhu+grad" the depth loss adds ``cfg.grad_weight`` × the scale-and-shift-invariant
     gradient-matching term over pixels within 1.5 × the usable range; "log-berhu" takes berHu
-    of log depth over pixels with a true depth."""
+    of log depth over pixels with a true depth. The berHu term counts each ``obstacle`` pixel
+    ``cfg.obstacle_weight`` times (obstacles are a few per cent of the pixels, and their depth
+    is what the safety layer acts on)."""
     out = out.float()
     if kind != "depth":
         return soft_jaccard_loss(out, y, batch_sum=ctx.all_sum)
@@ -260,7 +280,10 @@ def _loss(
     pred, target, mask = out, y, None
     if depth_loss == "log-berhu":
         pred, target, mask = out.clamp_min(LOG_FLOOR_M).log(), y.clamp_min(LOG_FLOOR_M).log(), y > 0
-    loss = berhu_loss(pred, target, mask, batch_max=ctx.max)
+    weight = None
+    if obstacle is not None and cfg is not None and cfg.obstacle_weight != 1:
+        weight = 1.0 + (cfg.obstacle_weight - 1.0) * obstacle.float()
+    loss = berhu_loss(pred, target, mask, batch_max=ctx.max, weight=weight)
     if depth_loss == "berhu+grad":
         near = (y > 0) & (y <= 1.5 * cfg.usable_range_m)
         loss = loss + cfg.grad_weight * gradient_matching_loss(out, y, near)
@@ -357,14 +380,14 @@ def fit(
         for start in bar:
             batch = order[start : start + cfg.batch_size]
             idx = ctx.rows(batch)
-            x, y = train_data.batch(idx, flips[idx], device)
+            x, y, obstacle = train_data.batch(idx, flips[idx], device)
             if cfg.augment:
                 from uivnav.perception.augment import camera_response
 
                 x = camera_response(x, gen)
             with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
                 pred = net_ddp(x)
-            loss = _loss(cfg.task, pred, y, ctx, cfg)
+            loss = _loss(cfg.task, pred, y, ctx, cfg, obstacle)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
@@ -412,7 +435,7 @@ def fit(
 
 RESUME_KEYS = (
     "data", "ooi", "max_frames", "val_fraction", "seed", "batch_size", "lr", "init", "augment",
-    "depth_loss", "grad_weight",
+    "depth_loss", "grad_weight", "obstacle_weight",
 )  # fmt: skip
 
 
