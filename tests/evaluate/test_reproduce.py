@@ -151,3 +151,10 @@ def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
     assert quick["depth"]["perception_obstacle_weight"] == 2.0
     assert quick["data_rock"] == plain["data_rock"] and quick["seg_rock"] == plain["seg_rock"]
     assert "perception_obstacle_weight" not in quick["seg_oyster"]
+    PROFILES["_near"] = replace(PROFILES["quick"], perception_near_share=0.25)
+    try:
+        near = params("_near")
+    finally:
+        del PROFILES["_near"]
+    assert near["data_oyster"]["perception_near_share"] == 0.25  # the near-frames candidate
+    assert near["data_rock"] == quick["data_rock"] and near["depth"] == quick["depth"]

@@ -235,7 +235,8 @@ def evaluate(
     model.eval()
     depth = model.config.kind == "depth"
     acc = DepthMetrics(usable_range_m) if depth else SegMetrics(usable_range_m)
-    obstacles = ObstacleDepthMetrics(usable_range_m) if data.obstacle is not None else None
+    scored = depth and data.obstacle is not None
+    obstacles = ObstacleDepthMetrics(usable_range_m) if scored else None
     for start in range(0, len(data), batch_size):
         idx = torch.arange(start, min(start + batch_size, len(data)))
         x, y, obstacle = data.batch(idx, device=device)
@@ -249,7 +250,7 @@ def evaluate(
             acc.add(model(x), y, d)
     model.train(was_training)
     summary = acc.summary()
-    if obstacles is not None and depth:
+    if obstacles is not None:
         o = obstacles.summary()
         summary.update({f"obstacle_{k}": o[k] for k in ("abs_rel", "delta1", "too_far")})
     return summary
