@@ -203,6 +203,8 @@ def test_recording_holds_every_tick_ir_and_pwm(tmp_path):
         {"grace_s": 100},
         {"max_ticks": 0},
         {"survey_box_m": (10.0, 0.0, -10.0, 20.0)},
+        {"depth_factor": 0.5},
+        {"depth_factor": float("nan")},
     ],
 )
 def test_bad_loop_config(kwargs):

@@ -69,3 +69,11 @@ def test_deploys_navigator_takes_the_survey_box():
     box = (-5.0, -5.0, 40.0, 30.0)
     assert make_navigator("default", 2.0, box).memory.config.survey_box_m == box
     assert make_navigator("default", 2.0).memory.config.survey_box_m is None
+
+
+def test_deploys_navigator_takes_the_safety_layers_depth_factor():
+    from uivnav.deploy.loop import make_navigator
+    from uivnav.policy.shield import ShieldConfig
+
+    assert make_navigator("default").shield.config.depth_factor == ShieldConfig().depth_factor
+    assert make_navigator("default", depth_factor=1.6).shield.config.depth_factor == 1.6

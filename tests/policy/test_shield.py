@@ -54,6 +54,14 @@ def test_far_wall_passes_near_wall_slows_close_wall_stops_and_turns():
     assert back == a and s.state == "pass" and s.interventions == 1
 
 
+def test_camera_clearance_allows_for_a_depth_net_that_reads_walls_too_far():
+    a = Action(3, 2)
+    trusting, wary = _shield(depth_factor=1.0), _shield()
+    assert trusting.filter(a, depth=wall_depth(2.2)) is a  # 2.2 m fits cruise's 2.0 m
+    assert wary.filter(a, depth=wall_depth(2.2)) == Action(3, 2, 0.5)  # 1.76 m: slow down
+    assert wary.filter(Action(3, 2), depth=wall_depth(10.0), sonar_m=2.2) == a  # sonar as is
+
+
 def test_no_free_bearing_stops_and_holds():
     s = _shield()
     outs = [s.filter(Action(3, 3), depth=wall_depth(0.8)) for _ in range(30)]
@@ -105,7 +113,16 @@ def test_echoes_swept_while_turning_are_remembered():
     assert forgotten <= 1 < remembered < 12  # kept turning until the wall left the corridor
 
 
-@pytest.mark.parametrize("kw", [{"margin_m": math.nan}, {"min_pixels": 0}, {"half_width_m": -1}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"margin_m": math.nan},
+        {"min_pixels": 0},
+        {"half_width_m": -1},
+        {"depth_factor": 0.8},
+        {"depth_factor": math.nan},
+    ],
+)
 def test_config_rejects_bad_values(kw):
     with pytest.raises(UivnavError, match="shield"):
         ShieldConfig(**kw)

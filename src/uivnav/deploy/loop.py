@@ -82,12 +82,19 @@ class LoopConfig:
     # the planned survey area the memory's search keeps to: WEST SOUTH EAST NORTH edges, metres
     # east and north of the launch point (docs/memory.md); None: no area, the search spirals
     survey_box_m: tuple[float, float, float, float] | None = None
+    # the safety layer takes the camera's clearance as this many times nearer than the depth
+    # net predicts (None: its default, 1.25; docs/safety.md says how to measure your camera's)
+    depth_factor: float | None = None
 
     def __post_init__(self) -> None:
         if self.survey_box_m is not None:
             from uivnav.perception.memory import MemoryConfig
 
             MemoryConfig(survey_box_m=self.survey_box_m)
+        if self.depth_factor is not None:
+            from uivnav.policy.shield import ShieldConfig
+
+            ShieldConfig(depth_factor=self.depth_factor)
         if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 100):
             raise UivnavError(f"rate must be in (0, 100] Hz, got {self.rate_hz!r}")
         for name in ("frame_timeout_s", "heartbeat_timeout_s", "first_frame_timeout_s"):
@@ -598,10 +605,11 @@ def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 
     raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
 
 
-def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None):
+def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None, depth_factor=None):
     """``default``: the shipped Navigator with its survey memory (dead-reckoning one period of
     ``period_s`` at the nominal cruise speed a tick, keeping to ``survey_box_m`` when given) and
-    safety layer; ``hold``: :class:`HoldNavigator` (testing only)."""
+    safety layer (its ``depth_factor`` when given); ``hold``: :class:`HoldNavigator` (testing
+    only)."""
     if name == "hold":
         return HoldNavigator()
     if name == "default":
@@ -610,12 +618,13 @@ def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None):
         except ImportError as exc:
             raise UivnavError(f"the Navigator is not available ({exc})") from None
         from uivnav.perception.memory import CRUISE_MPS, MemoryConfig, SurveyMemory
-        from uivnav.policy.shield import Shield
+        from uivnav.policy.shield import Shield, ShieldConfig
 
         memory = SurveyMemory(
             MemoryConfig(step_m=CRUISE_MPS * period_s, period_s=period_s, survey_box_m=survey_box_m)
         )
-        return Navigator.default(memory=memory, shield=Shield())  # + the safety layer
+        shield = ShieldConfig() if depth_factor is None else ShieldConfig(depth_factor=depth_factor)
+        return Navigator.default(memory=memory, shield=Shield(shield))  # + the safety layer
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
 
@@ -628,7 +637,8 @@ def deploy(cfg: DeployConfig) -> RunSummary:
 
     source = make_source(cfg.source, fps=cfg.loop.rate_hz)
     vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
-    navigator = make_navigator(cfg.navigator, cfg.loop.period_s, cfg.loop.survey_box_m)
+    loop = cfg.loop
+    navigator = make_navigator(cfg.navigator, loop.period_s, loop.survey_box_m, loop.depth_factor)
     with ExitStack() as stack:
         observers: list = [StatusLine()] if cfg.status_line else []
         if cfg.record:

@@ -27,6 +27,13 @@ guards, 0.25 m high, the sim's 0.15 m bottom clearance) with 0.2 m around it; ``
 The camera (80°×64°, tilted 30° down) sees the corridor's full width from 0.6 m ahead and its
 top up to the horizon, so what the margin does not cover is the sonar's to see.
 
+The camera's clearance is the predicted depth's divided by ``depth_factor`` (1.25), so the
+thresholds hold while the depth net puts an obstacle up to 25 % farther than it is: the error
+band of δ<1.25, beyond which a prediction counts as *too far* (the dangerous error, measured by
+``uivnav perception-eval`` on obstacle pixels by range). Near walls the net errs too far more
+often than too near (docs/safety.md), and a margin in metres cannot cover an error that grows
+with the range. The sonar's range is taken as it is.
+
 While the sonar is in use and the attitude is known, the pitch is kept within the sonar's
 half-beam (15°), or brought back to level from beyond it: the sonar is body-fixed, and a vehicle
 pitched further flies level along a depth limit while its beam looks above or below the
@@ -75,6 +82,7 @@ class ShieldConfig:
     below_m: float = 0.35
     above_m: float = 0.33
     margin_m: float = 0.5
+    depth_factor: float = 1.25  # the camera's clearance is the predicted depth's ÷ this
     hysteresis_m: float | None = None  # None: one cruise period (speed × period)
     min_pixels: int = 10
     sonar_min_m: float = 0.3
@@ -89,6 +97,7 @@ class ShieldConfig:
             _check(name, getattr(self, name), 0.0, 10.0)
         if self.hysteresis_m is not None:
             _check("hysteresis_m", self.hysteresis_m, 0.0, 20.0)
+        _check("depth_factor", self.depth_factor, 1.0, 4.0)
         _check("sonar_max_m", self.sonar_max_m, self.sonar_min_m + 1e-9, 500.0)
         _check("sonar_beam_deg", self.sonar_beam_deg, 1.0, 90.0)
         for name, hi in (
@@ -235,16 +244,16 @@ class Shield:
         """The command to fly instead of ``action`` (often ``action`` itself). ``pitch`` and
         ``heading`` (rad) are the autopilot's attitude, when known."""
         policy_action = action
-        table = self.vehicle.actions
+        cfg, table = self.config, self.vehicle.actions
         self._move_echoes(heading)
         pts = None if depth is None else self.points(depth)
         sonar = self._sonar(sonar_m)
         if self._sonar_fresh and math.isfinite(sonar):  # a new echo: remember it
             self._echoes = np.vstack([self._echoes, [[sonar, 0.0, 0.0]]])
-        half_beam = math.radians(self.config.sonar_beam_deg) / 2.0
+        half_beam = math.radians(cfg.sonar_beam_deg) / 2.0
 
         def ahead(bearing: float) -> float:
-            cam = self.clearance(pts, bearing) if pts is not None else math.inf
+            cam = math.inf if pts is None else self.clearance(pts, bearing) / cfg.depth_factor
             room = min(cam, self._echo_clearance(bearing))
             return min(room, sonar) if abs(bearing) <= half_beam + 1e-9 else room
 
