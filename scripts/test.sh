@@ -19,6 +19,7 @@ fi
 .venv/bin/ruff check src tests
 .venv/bin/ruff format --check src tests
 .venv/bin/lint-imports  # the layer contracts in pyproject.toml
-.venv/bin/mkdocs build --strict --quiet -d "$(mktemp -d)"  # the docs site builds cleanly
+# the docs site builds cleanly (not --quiet: it would hide broken-anchor warnings from --strict)
+.venv/bin/mkdocs build --strict -d "$(mktemp -d)"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 .venv/bin/pytest "$@"
