@@ -64,16 +64,17 @@ def test_uivnav_area_keeps_to_the_sites_boundary_as_its_survey_box():
 
 
 def test_deploys_navigator_takes_the_survey_box():
-    from uivnav.deploy.loop import make_navigator
+    from uivnav.deploy.loop import LoopConfig, make_navigator
 
     box = (-5.0, -5.0, 40.0, 30.0)
-    assert make_navigator("default", 2.0, box).memory.config.survey_box_m == box
-    assert make_navigator("default", 2.0).memory.config.survey_box_m is None
+    assert make_navigator("default", LoopConfig(survey_box_m=box)).memory.config.survey_box_m == box
+    assert make_navigator("default", LoopConfig()).memory.config.survey_box_m is None
 
 
 def test_deploys_navigator_takes_the_safety_layers_depth_factor():
-    from uivnav.deploy.loop import make_navigator
+    from uivnav.deploy.loop import LoopConfig, make_navigator
     from uivnav.policy.shield import ShieldConfig
 
     assert make_navigator("default").shield.config.depth_factor == ShieldConfig().depth_factor
-    assert make_navigator("default", depth_factor=1.6).shield.config.depth_factor == 1.6
+    shield = make_navigator("default", LoopConfig(depth_factor=1.6)).shield
+    assert shield.config.depth_factor == 1.6

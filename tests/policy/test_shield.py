@@ -59,7 +59,8 @@ def test_camera_clearance_allows_for_a_depth_net_that_reads_walls_too_far():
     trusting, wary = _shield(depth_factor=1.0), _shield()
     assert trusting.filter(a, depth=wall_depth(2.2)) is a  # 2.2 m fits cruise's 2.0 m
     assert wary.filter(a, depth=wall_depth(2.2)) == Action(3, 2, 0.5)  # 1.76 m: slow down
-    assert wary.filter(Action(3, 2), depth=wall_depth(10.0), sonar_m=2.2) == a  # sonar as is
+    fresh = _shield()  # the sonar's range is not divided: 2.2 m fits cruise
+    assert fresh.filter(a, depth=wall_depth(10.0), sonar_m=2.2) is a
 
 
 def test_no_free_bearing_stops_and_holds():

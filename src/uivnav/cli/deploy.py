@@ -92,8 +92,7 @@ def _ros2(args) -> int:
     from uivnav.deploy.ros2_node import run_ros2
 
     cfg = replace(args.node, ros_args=args.ros_args)
-    loop = cfg.loop
-    navigator = make_navigator(args.navigator, loop.period_s, loop.survey_box_m, loop.depth_factor)
+    navigator = make_navigator(args.navigator, cfg.loop)
     return _exit(run_ros2(cfg, navigator))
 
 

@@ -605,11 +605,11 @@ def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 
     raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
 
 
-def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None, depth_factor=None):
-    """``default``: the shipped Navigator with its survey memory (dead-reckoning one period of
-    ``period_s`` at the nominal cruise speed a tick, keeping to ``survey_box_m`` when given) and
-    safety layer (its ``depth_factor`` when given); ``hold``: :class:`HoldNavigator` (testing
-    only)."""
+def make_navigator(name: str, loop: LoopConfig | None = None):
+    """``default``: the shipped Navigator with its survey memory (dead-reckoning one control
+    period of ``loop`` at the nominal cruise speed a tick, keeping to its ``survey_box_m`` when
+    given) and safety layer (its ``depth_factor`` when given); ``hold``: :class:`HoldNavigator`
+    (testing only)."""
     if name == "hold":
         return HoldNavigator()
     if name == "default":
@@ -620,11 +620,15 @@ def make_navigator(name: str, period_s: float = 2.0, survey_box_m=None, depth_fa
         from uivnav.perception.memory import CRUISE_MPS, MemoryConfig, SurveyMemory
         from uivnav.policy.shield import Shield, ShieldConfig
 
+        loop = loop or LoopConfig()
+        period_s = loop.period_s
         memory = SurveyMemory(
-            MemoryConfig(step_m=CRUISE_MPS * period_s, period_s=period_s, survey_box_m=survey_box_m)
+            MemoryConfig(
+                step_m=CRUISE_MPS * period_s, period_s=period_s, survey_box_m=loop.survey_box_m
+            )
         )
-        shield = ShieldConfig() if depth_factor is None else ShieldConfig(depth_factor=depth_factor)
-        return Navigator.default(memory=memory, shield=Shield(shield))  # + the safety layer
+        factor = {} if loop.depth_factor is None else {"depth_factor": loop.depth_factor}
+        return Navigator.default(memory=memory, shield=Shield(ShieldConfig(**factor)))
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
 
@@ -637,8 +641,7 @@ def deploy(cfg: DeployConfig) -> RunSummary:
 
     source = make_source(cfg.source, fps=cfg.loop.rate_hz)
     vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
-    loop = cfg.loop
-    navigator = make_navigator(cfg.navigator, loop.period_s, loop.survey_box_m, loop.depth_factor)
+    navigator = make_navigator(cfg.navigator, cfg.loop)
     with ExitStack() as stack:
         observers: list = [StatusLine()] if cfg.status_line else []
         if cfg.record:
