@@ -16,6 +16,7 @@ from uivnav.sim.vehicle import Pose, VehicleConfig, step
 from uivnav.sim.world import SiteMap
 
 CAMERA = CameraConfig(width=40, height=30)
+AT_ONCE = MemoryConfig(search_patience=0)  # the search takes the helm at the first frame
 
 
 def flat_depth(altitude: float, pitch: float = 0.0, camera: CameraConfig = CAMERA) -> np.ndarray:
@@ -118,6 +119,9 @@ def test_no_attitude_warns_once_and_falls_back_to_the_commanded_heading(caplog):
         {"cell_m": 0.0},
         {"step_m": float("nan")},
         {"recent_periods": 0},
+        {"search_patience": -1},
+        {"home_weight": float("nan")},
+        {"turn_cost_m_per_rad": -1.0},
         {"extent_m": 1e9},
         {"survey_box_m": (5.0, -5.0, -5.0, 5.0)},  # west of east
         {"survey_box_m": (-5.0, -5.0, 5.0, float("nan"))},
@@ -135,7 +139,7 @@ def test_a_seen_mask_of_another_shape_is_refused():
 
 
 def test_with_nothing_new_in_view_the_search_turns_toward_the_reefs_frontier():
-    memory = SurveyMemory(camera=CAMERA)
+    memory = SurveyMemory(AT_ONCE, camera=CAMERA)
     depth = flat_depth(3.0)
     reef, sand = np.ones(depth.shape, np.uint8), np.zeros(depth.shape, np.uint8)
     memory.observe(depth, reef, Attitude(math.pi / 2))  # a reef imaged to the north
@@ -145,6 +149,24 @@ def test_with_nothing_new_in_view_the_search_turns_toward_the_reefs_frontier():
     turn = memory.search(Action(3, 2))
     assert turn.yaw_class == 6 and turn.pitch_class == 2  # hardest left, the policy's pitch
     assert memory.searching == 1
+
+
+def test_the_search_waits_its_patience_before_taking_the_helm():
+    memory = SurveyMemory(MemoryConfig(search_patience=2), camera=CAMERA)
+    depth = flat_depth(3.0)
+    reef, sand = np.ones(depth.shape, np.uint8), np.zeros(depth.shape, np.uint8)
+    memory.observe(depth, reef, Attitude(math.pi / 2))  # a reef imaged to the north
+    helm = []
+    for _ in range(4):  # facing east over sand: nothing new in view
+        memory.command(HOLD)
+        memory.observe(depth, sand, Attitude(0.0))
+        helm.append(memory.search(Action(3, 2)).yaw_class)
+    assert helm == [3, 3, 6, 6]  # the policy's for two frames, then the turn to the frontier
+    memory.command(HOLD)
+    memory.observe(depth, reef, Attitude(-math.pi / 2))  # new OOI to the south: patience anew
+    memory.command(HOLD)
+    memory.observe(depth, sand, Attitude(0.0))
+    assert memory.nothing_new == 1 and memory.search(Action(3, 2)) == Action(3, 2)
 
 
 def test_without_a_frontier_the_policy_keeps_the_helm():
@@ -157,7 +179,7 @@ def test_without_a_frontier_the_policy_keeps_the_helm():
 
 def test_with_no_reef_in_sight_the_search_flies_an_expanding_spiral_about_the_start():
     spacing = 8.0
-    memory = SurveyMemory(MemoryConfig(spiral_spacing_m=spacing), camera=CAMERA)
+    memory = SurveyMemory(MemoryConfig(spiral_spacing_m=spacing, search_patience=0), camera=CAMERA)
     sand, depth = np.zeros((30, 40), np.uint8), flat_depth(3.0)
     radius, bearing = [], []
     for _ in range(300):  # dead-reckoned on the commanded heading: the memory flies itself
@@ -175,7 +197,7 @@ def test_with_no_reef_in_sight_the_search_flies_an_expanding_spiral_about_the_st
 
 
 def test_the_search_never_heads_at_a_remembered_obstacle():
-    memory = SurveyMemory(camera=CAMERA)
+    memory = SurveyMemory(AT_ONCE, camera=CAMERA)
     depth = flat_depth(3.0)
     reef, sand = np.ones(depth.shape, np.uint8), np.zeros(depth.shape, np.uint8)
     memory.observe(depth, reef, Attitude(math.pi / 2))  # a reef imaged to the north
@@ -190,7 +212,7 @@ def test_the_search_never_heads_at_a_remembered_obstacle():
 
 
 def test_a_search_that_stalls_beside_an_obstacle_takes_the_helm_back():
-    memory = SurveyMemory(MemoryConfig(stall_periods=3), camera=CAMERA)
+    memory = SurveyMemory(MemoryConfig(stall_periods=3, search_patience=0), camera=CAMERA)
     depth, sand = flat_depth(3.0), np.zeros((30, 40), np.uint8)
     memory.observe(depth, np.ones_like(sand), Attitude(math.pi / 2))  # a reef to the north
     wall = depth.copy()
@@ -207,7 +229,7 @@ def test_a_search_that_stalls_beside_an_obstacle_takes_the_helm_back():
 
 
 def test_a_stalled_search_forgives_obstacles_remembered_where_it_has_flown():
-    memory = SurveyMemory(MemoryConfig(stall_periods=3), camera=CAMERA)
+    memory = SurveyMemory(MemoryConfig(stall_periods=3, search_patience=0), camera=CAMERA)
     depth, sand = flat_depth(3.0), np.zeros((30, 40), np.uint8)
     memory.observe(depth, np.ones_like(sand), Attitude(math.pi / 2))  # a reef to the north
     for _ in range(4):  # fly east 4 m

@@ -39,7 +39,7 @@ def test_thresholds_follow_from_the_vehicle():
 
 
 def test_far_wall_passes_near_wall_slows_close_wall_stops_and_turns():
-    s = _shield()
+    s = _shield(camera_memory_periods=0)  # the walls below come and go at once: no memory
     a = Action(3, 2)
     assert s.filter(a, depth=wall_depth(10.0)) is a and s.interventions == 0
     slow = s.filter(a, depth=wall_depth(1.7))
@@ -61,6 +61,28 @@ def test_camera_clearance_allows_for_a_depth_net_that_reads_walls_too_far():
     assert wary.filter(a, depth=wall_depth(2.2)) == Action(3, 2, 0.5)  # 1.76 m: slow down
     fresh = _shield()  # the sonar's range is not divided: 2.2 m fits cruise
     assert fresh.filter(a, depth=wall_depth(10.0), sonar_m=2.2) is a
+
+
+def test_a_wall_read_nearer_earlier_is_remembered_as_the_vehicle_closes_in():
+    a = Action(3, 2)
+    for periods, expected in ((0, a), (3, Action(3, 2, 0.5))):
+        s = _shield(camera_memory_periods=periods)
+        assert s.filter(a, depth=wall_depth(3.2)) is a  # 2.56 m after the factor: cruise
+        # a cruise period (1 m) later the net, the wall filling the view, reads it at 6 m;
+        # remembered, it is 2.2 m away (1.76 m after the factor): slow down
+        assert s.filter(a, depth=wall_depth(6.0)) == expected
+
+
+def test_remembered_camera_points_are_forgotten_after_their_periods():
+    s = _shield(camera_memory_periods=2)
+    stop = Action(3, 3, 0.0)
+    s.filter(stop, depth=wall_depth(1.0))
+    assert s.state == "turn"
+    states = []
+    for _ in range(4):  # turning in place; the net no longer sees the wall
+        s.filter(stop, depth=wall_depth(10.0))
+        states.append(s.state)
+    assert states[:2] == ["turn", "turn"] and states[-1] == "pass"  # remembered, then forgotten
 
 
 def test_no_free_bearing_stops_and_holds():
@@ -122,6 +144,8 @@ def test_echoes_swept_while_turning_are_remembered():
         {"half_width_m": -1},
         {"depth_factor": 0.8},
         {"depth_factor": math.nan},
+        {"camera_memory_periods": -1},
+        {"camera_memory_periods": 1.5},
     ],
 )
 def test_config_rejects_bad_values(kw):

@@ -20,11 +20,14 @@ simulator's true pose:
   periods as it approaches (a point enters the view at the range limit and leaves it at the
   footprint's near edge, 6–8 m later at the default camera 3–5 m up), so a cell counts
   as *seen* only once it was first imaged at least ``recent_periods`` periods ago: a first pass
-  never greys out what lies ahead, a return to an imaged patch does.
+  never greys out what lies ahead, and the policy may follow a reef it imaged a little earlier
+  (it stays over OOI doing so); a later return to an imaged patch is greyed.
 
-* **Search by frontier.** When a frame shows no new OOI (fewer than ``min_new_ooi_px`` pixels),
-  the policy alone would search on the spot (its expert sweeps in a circle), flying over what it
-  has imaged already. :meth:`SurveyMemory.search` then steers instead toward the nearest
+* **Search by frontier.** When more than ``search_patience`` frames in a row show no new OOI
+  (fewer than ``min_new_ooi_px`` pixels each), the policy alone would go on searching on the
+  spot (its expert sweeps in a circle), flying over what it has imaged already. Until then the
+  policy keeps the helm: its own search finds the reef beside it more often than a far frontier
+  is worth the sand crossed to it. :meth:`SurveyMemory.search` then steers toward the nearest
   *frontier* — a cell where OOI was imaged next to seabed never imaged, where the reef may go
   on — weighing distance, the turn and (``home_weight``) the distance from the start. With no
   such frontier within ``search_radius_m`` (no reef seen yet, or every reef edge imaged), it
@@ -84,7 +87,7 @@ class MemoryConfig:
     the launch point (the frame ATTITUDE's compass heading gives; None: no area given)."""
 
     cell_m: float = 0.5
-    recent_periods: int = 10
+    recent_periods: int = 30
     usable_range_m: float = 10.0
     step_m: float = 1.0
     period_s: float = 2.0
@@ -93,6 +96,7 @@ class MemoryConfig:
     max_pitch_deg: float = 30.0
     extent_m: float = 400.0
     min_new_ooi_px: int = 20
+    search_patience: int = 10
     search_radius_m: float = 40.0
     turn_cost_m_per_rad: float = 4.0
     home_weight: float = 0.5
@@ -114,14 +118,10 @@ class MemoryConfig:
         )
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.recent_periods, int) and 1 <= self.recent_periods <= 1000):
-            raise UivnavError(
-                f"memory recent_periods must be an integer in 1..1000, got {self.recent_periods!r}"
-            )
-        if not (isinstance(self.stall_periods, int) and 1 <= self.stall_periods <= 1000):
-            raise UivnavError(
-                f"memory stall_periods must be an integer in 1..1000, got {self.stall_periods!r}"
-            )
+        for name, lo in (("recent_periods", 1), ("stall_periods", 1), ("search_patience", 0)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and lo <= value <= 1000):
+                raise UivnavError(f"memory {name} must be an integer in {lo}..1000, got {value!r}")
         if not (isinstance(self.min_new_ooi_px, int) and self.min_new_ooi_px >= 0):
             raise UivnavError(f"memory min_new_ooi_px must be ≥ 0, got {self.min_new_ooi_px!r}")
         for name in (
@@ -137,6 +137,10 @@ class MemoryConfig:
             "clear_m",
         ):
             require_positive(getattr(self, name), f"memory {name}")
+        for name in ("turn_cost_m_per_rad", "home_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise UivnavError(f"memory {name} must be a finite number ≥ 0, got {value!r}")
         if not 0 <= self.max_pitch_deg <= 80:
             raise UivnavError(f"memory max_pitch_deg must be in [0, 80], got {self.max_pitch_deg}")
         if self.survey_box_m is not None:
@@ -235,6 +239,7 @@ class SurveyMemory:
         self._obst[:] = False
         self._flown[:] = False
         self.new_ooi_px: int | None = None  # new OOI pixels of the frame just observed
+        self.nothing_new = 0  # frames in a row, up to the last observed, with no new OOI
         self.obstacle_near = False  # an obstacle within clear_m in the frame just observed
         self._last_new_cells = 0  # the period the imaged area last grew by a square metre
         self.searching = 0  # periods steered by the frontier search
@@ -279,9 +284,10 @@ class SurveyMemory:
         self.new_ooi_px = None
 
     def search(self, action: Action) -> Action:
-        """The policy's ``action``, or a turn toward the nearest frontier when the frame just
-        observed shows no new OOI (see the module docstring)."""
-        if self.new_ooi_px is None or self.new_ooi_px >= self.config.min_new_ooi_px:
+        """The policy's ``action``, or a turn toward the nearest frontier when more than
+        ``search_patience`` frames in a row, up to the one just observed, showed no new OOI (see
+        the module docstring)."""
+        if self.new_ooi_px is None or self.nothing_new <= self.config.search_patience:
             return action
         # the policy was taught to avoid obstacles: leave it the helm, unless the imaged area has
         # not grown for stall_periods (it is circling an obstacle it will never leave)
@@ -459,6 +465,8 @@ class SurveyMemory:
         self.obstacle_near = bool((obstacle & corridor).any())
         seen &= ooi
         self.new_ooi_px = int(ooi.sum() - seen.sum())
+        new_ooi = self.new_ooi_px >= self.config.min_new_ooi_px
+        self.nothing_new = 0 if new_ooi else self.nothing_new + 1
         new = valid & (first < 0)
         if np.unique(row[new] * self._first.shape[1] + col[new]).size * self.config.cell_m**2 >= 1:
             self._last_new_cells = now

@@ -45,6 +45,12 @@ commands (the turn, or the attitude's heading change when known, then the period
 wall the sonar swept while the vehicle turned in place stays in the corridor checks of the
 bearings the policy turns back to.
 
+The camera's points in the body's height band within ``CAMERA_MEMORY_M`` are remembered the
+same way, for ``camera_memory_periods`` periods: the depth net reads a wall that fills the view
+too far (it has no seabed left to judge it by), while the same wall read from a few metres,
+periods earlier, was nearly right; carried closer as the vehicle flies on, those points stop it
+(docs/safety.md). A wall the vehicle turned along stays in the checks too.
+
 Sonar readings (``sonar_m``): metres, ``inf`` (answered, no target) or None (no reading). NaN,
 negative and out-of-range values are ignored and counted (``bad_sonar``). A sonar that gave
 readings and then none for ``sonar_timeout_periods`` periods is declared silent: a warning is
@@ -72,6 +78,7 @@ log = logging.getLogger(__name__)
 
 SURGE_LEVELS = (1.0, 0.5)  # cruise, slow; below slow the shield stops and turns in place
 BEARINGS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)  # candidate corridors inside the camera's view
+CAMERA_MEMORY_M = 8.0  # camera points remembered up to this far (past every hand-back distance)
 
 
 @dataclass(frozen=True)
@@ -90,6 +97,7 @@ class ShieldConfig:
     sonar_timeout_periods: int = 3
     sonar_beam_deg: float = 30.0
     echo_memory_periods: int = 12
+    camera_memory_periods: int = 8
     camera: CameraConfig = field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:
@@ -100,14 +108,15 @@ class ShieldConfig:
         _check("depth_factor", self.depth_factor, 1.0, 4.0)
         _check("sonar_max_m", self.sonar_max_m, self.sonar_min_m + 1e-9, 500.0)
         _check("sonar_beam_deg", self.sonar_beam_deg, 1.0, 90.0)
-        for name, hi in (
-            ("min_pixels", 100000),
-            ("sonar_timeout_periods", 1000),
-            ("echo_memory_periods", 1000),
+        for name, lo, hi in (
+            ("min_pixels", 1, 100000),
+            ("sonar_timeout_periods", 1, 1000),
+            ("echo_memory_periods", 1, 1000),
+            ("camera_memory_periods", 0, 1000),
         ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= hi:
-                raise UivnavError(f"shield {name} must be an integer in 1..{hi}, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise UivnavError(f"shield {name} must be an integer in {lo}..{hi}, got {value!r}")
 
 
 def _check(name: str, value, lo: float, hi: float) -> None:
@@ -147,6 +156,7 @@ class Shield:
         self._run = 0.0  # distance the shield's last command flew (its own estimate)
         self._pending: tuple[float, float | None] = (0.0, None)  # last turn, heading then
         self._echoes = np.zeros((0, 3))  # remembered echoes: body x, y (m), age (periods)
+        self._camera_pts = np.zeros((0, 4), np.float32)  # remembered camera points: x, y, z, age
         self.sonar_silent = False
 
     # --- thresholds -----------------------------------------------------------------------
@@ -245,8 +255,13 @@ class Shield:
         ``heading`` (rad) are the autopilot's attitude, when known."""
         policy_action = action
         cfg, table = self.config, self.vehicle.actions
-        self._move_echoes(heading)
-        pts = None if depth is None else self.points(depth)
+        self._move_remembered(heading)
+        pts = None if depth is None else self._in_band(self.points(depth))
+        remembered = self._camera_pts[:, :3] if len(self._camera_pts) else None
+        if pts is not None:
+            self._remember(pts)
+        if remembered is not None:
+            pts = remembered if pts is None else np.vstack([pts, remembered])
         sonar = self._sonar(sonar_m)
         if self._sonar_fresh and math.isfinite(sonar):  # a new echo: remember it
             self._echoes = np.vstack([self._echoes, [[sonar, 0.0, 0.0]]])
@@ -305,20 +320,46 @@ class Shield:
         )
         return out
 
-    def _move_echoes(self, heading) -> None:
-        """Carry the remembered sonar echoes into this period's body frame: the last command
-        turned (by the attitude's heading change when known) and then ran its distance."""
+    def _move_remembered(self, heading) -> None:
+        """Carry the remembered sonar echoes and camera points into this period's body frame:
+        the last command turned (by the attitude's heading change when known) and then ran its
+        distance; forget those older than their memory."""
         turn, last_heading = self._pending
         if heading is not None and last_heading is not None:
             turn = math.remainder(float(heading) - float(last_heading), 2 * math.pi)
-        e = self._echoes
-        if len(e):
-            c, s = math.cos(turn), math.sin(turn)
-            x = c * e[:, 0] + s * e[:, 1] - self._run
-            y = -s * e[:, 0] + c * e[:, 1]
-            e = np.stack([x, y, e[:, 2] + 1], axis=1)
-            keep = (e[:, 2] <= self.config.echo_memory_periods) & (np.hypot(x, y) <= 20.0)
-            self._echoes = e[keep]
+        cfg = self.config
+        self._echoes = self._carry(self._echoes, turn, cfg.echo_memory_periods)
+        self._camera_pts = self._carry(self._camera_pts, turn, cfg.camera_memory_periods)
+
+    def _carry(self, kept: np.ndarray, turn: float, periods: int) -> np.ndarray:
+        """Points (x, y, …, age) moved by the last period's turn and run, one period older."""
+        if not len(kept):
+            return kept
+        c, s = math.cos(turn), math.sin(turn)
+        moved = kept.copy()
+        moved[:, 0] = c * kept[:, 0] + s * kept[:, 1] - self._run
+        moved[:, 1] = -s * kept[:, 0] + c * kept[:, 1]
+        moved[:, -1] += 1
+        keep = (moved[:, -1] <= periods) & (np.hypot(moved[:, 0], moved[:, 1]) <= 20.0)
+        return moved[keep]
+
+    def _remember(self, pts: np.ndarray) -> None:
+        """Keep this frame's camera points in the height band (``pts``) within
+        ``CAMERA_MEMORY_M`` for ``camera_memory_periods``: a wall read at a few metres,
+        where the depth net is surer, stays in the checks as the vehicle nears it and the net,
+        with the wall filling the view, reads it farther than it is."""
+        if self.config.camera_memory_periods == 0:
+            return
+        near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= CAMERA_MEMORY_M]
+        new = np.zeros((len(near), 4), np.float32)
+        new[:, :3] = near
+        self._camera_pts = np.vstack([self._camera_pts, new])
+
+    def _in_band(self, pts: np.ndarray) -> np.ndarray:
+        """The points in the body's height band, the only ones a corridor can hold (taken once
+        a period instead of in every bearing's :meth:`clearance`)."""
+        cfg = self.config
+        return pts[(pts[:, 2] >= -cfg.below_m) & (pts[:, 2] <= cfg.above_m)]
 
     def _echo_clearance(self, bearing: float) -> float:
         """Nearest remembered echo inside the corridor along ``bearing`` (inf: none)."""
