@@ -16,14 +16,18 @@ from .synth import H, W
 CAM = CameraConfig(80, 60)
 
 
-def wall_depth(distance_m: float, cam: CameraConfig = CAM) -> np.ndarray:
-    """Z-depth of a vertical wall ``distance_m`` ahead of the camera (far where it is not)."""
+def wall_depth(
+    distance_m: float, cam: CameraConfig = CAM, pitch: float = 0.0, top_m: float = math.inf
+) -> np.ndarray:
+    """Z-depth of a vertical wall ``distance_m`` ahead of the camera, up to ``top_m`` above it
+    (far where it is not), seen with the nose pitched up by ``pitch`` rad."""
     rays = (
         cam.pixel_rays().reshape(-1, 3).astype(np.float64)
-        @ camera_to_world(0.0, 0.0, cam.tilt_down_deg).T
+        @ camera_to_world(0.0, pitch, cam.tilt_down_deg).T
     )
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.where(rays[:, 0] > 0, distance_m / rays[:, 0], cam.max_range_m)
+    depth[rays[:, 2] * depth > top_m] = cam.max_range_m
     return np.minimum(depth, cam.max_range_m).reshape(cam.height, cam.width).astype(np.float32)
 
 
@@ -61,6 +65,20 @@ def test_camera_clearance_allows_for_a_depth_net_that_reads_walls_too_far():
     assert wary.filter(a, depth=wall_depth(2.2)) == Action(3, 2, 0.5)  # 1.76 m: slow down
     fresh = _shield()  # the sonar's range is not divided: 2.2 m fits cruise
     assert fresh.filter(a, depth=wall_depth(10.0), sonar_m=2.2) is a
+
+
+def test_a_nose_up_vehicle_held_level_by_the_surface_still_sees_the_wall_ahead():
+    # pitched up 30° just under the surface (the wall's top): the body axis passes over the
+    # wall, but the depth limit holds the vehicle level, into it
+    a, nose = Action(3, 2), math.radians(30)
+    depth = wall_depth(2.0, pitch=nose, top_m=0.1)
+    assert _shield().filter(a, depth=depth) is a  # attitude unknown: the body axis only
+    assert _shield().filter(a, depth=depth, pitch=nose) == Action(3, 2, 0.5)  # 1.6 m: slow
+    # the level corridor's memory is carried level: read at 3.2 m, then too far, it is 2.2 m
+    s = _shield()
+    assert s.filter(a, depth=wall_depth(3.2, pitch=nose, top_m=0.1), pitch=nose) is a
+    far = wall_depth(6.0, pitch=nose, top_m=0.1)
+    assert s.filter(a, depth=far, pitch=nose) == Action(3, 2, 0.5)
 
 
 def test_a_wall_read_nearer_earlier_is_remembered_as_the_vehicle_closes_in():

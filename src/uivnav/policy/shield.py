@@ -34,6 +34,13 @@ band of δ<1.25, beyond which a prediction counts as *too far* (the dangerous er
 often than too near (docs/safety.md), and a margin in metres cannot cover an error that grows
 with the range. The sonar's range is taken as it is.
 
+With the nose up (the attitude's pitch, when known) the vehicle flies along its body axis unless
+a depth limit holds it level (the surface, the altitude ceiling): then the body-axis corridor
+passes over what stands ahead at the vehicle's own height. So a nose-up vehicle's camera points
+are checked in two corridors, along the body axis and level (the points levelled by the pitch),
+and the nearer clearance counts. Each corridor's remembered points (below) are carried as that
+corridor's motion would carry them: along the body axis, or level.
+
 While the sonar is in use and the attitude is known, the pitch is kept within the sonar's
 half-beam (15°), or brought back to level from beyond it: the sonar is body-fixed, and a vehicle
 pitched further flies level along a depth limit while its beam looks above or below the
@@ -119,6 +126,18 @@ class ShieldConfig:
                 raise UivnavError(f"shield {name} must be an integer in {lo}..{hi}, got {value!r}")
 
 
+def _levelled(pts: np.ndarray, pitch: float) -> np.ndarray:
+    """Body-frame points (x forward, z up) of a vehicle pitched up by ``pitch`` (rad) in the
+    levelled frame (x horizontal along the heading, z up); ``-pitch`` takes them back."""
+    if pitch == 0.0:
+        return pts
+    c, s = math.cos(pitch), math.sin(pitch)
+    out = pts.copy()
+    out[:, 0] = c * pts[:, 0] - s * pts[:, 2]
+    out[:, 2] = s * pts[:, 0] + c * pts[:, 2]
+    return out
+
+
 def _check(name: str, value, lo: float, hi: float) -> None:
     if isinstance(value, bool) or not (isinstance(value, (int, float)) and lo <= value <= hi):
         raise UivnavError(f"shield {name} must be a number in [{lo:g}, {hi:g}], got {value!r}")
@@ -156,7 +175,8 @@ class Shield:
         self._run = 0.0  # distance the shield's last command flew (its own estimate)
         self._pending: tuple[float, float | None] = (0.0, None)  # last turn, heading then
         self._echoes = np.zeros((0, 3))  # remembered echoes: body x, y (m), age (periods)
-        self._camera_pts = np.zeros((0, 4), np.float32)  # remembered camera points: x, y, z, age
+        # remembered camera points (x, y, z, age) of the body-axis and the level corridor
+        self._camera_pts = {frame: np.zeros((0, 4), np.float32) for frame in ("body", "level")}
         self.sonar_silent = False
 
     # --- thresholds -----------------------------------------------------------------------
@@ -256,19 +276,20 @@ class Shield:
         policy_action = action
         cfg, table = self.config, self.vehicle.actions
         self._move_remembered(heading)
-        pts = None if depth is None else self._in_band(self.points(depth))
-        remembered = self._camera_pts[:, :3] if len(self._camera_pts) else None
-        if pts is not None:
-            self._remember(pts)
-        if remembered is not None:
-            pts = remembered if pts is None else np.vstack([pts, remembered])
+        nose = 0.0 if pitch is None else float(pitch)
+        seen = None if depth is None else self.points(depth)
+        corridors = [self._recall("body", seen)]  # along the body axis, and level when nose up
+        if nose > 0:
+            corridors.append(self._recall("level", None if seen is None else _levelled(seen, nose)))
+        corridors = [pts for pts in corridors if pts is not None]
         sonar = self._sonar(sonar_m)
         if self._sonar_fresh and math.isfinite(sonar):  # a new echo: remember it
             self._echoes = np.vstack([self._echoes, [[sonar, 0.0, 0.0]]])
         half_beam = math.radians(cfg.sonar_beam_deg) / 2.0
 
         def ahead(bearing: float) -> float:
-            cam = math.inf if pts is None else self.clearance(pts, bearing) / cfg.depth_factor
+            cam = min((self.clearance(pts, bearing) for pts in corridors), default=math.inf)
+            cam /= cfg.depth_factor
             room = min(cam, self._echo_clearance(bearing))
             return min(room, sonar) if abs(bearing) <= half_beam + 1e-9 else room
 
@@ -329,7 +350,8 @@ class Shield:
             turn = math.remainder(float(heading) - float(last_heading), 2 * math.pi)
         cfg = self.config
         self._echoes = self._carry(self._echoes, turn, cfg.echo_memory_periods)
-        self._camera_pts = self._carry(self._camera_pts, turn, cfg.camera_memory_periods)
+        for frame, kept in self._camera_pts.items():
+            self._camera_pts[frame] = self._carry(kept, turn, cfg.camera_memory_periods)
 
     def _carry(self, kept: np.ndarray, turn: float, periods: int) -> np.ndarray:
         """Points (x, y, …, age) moved by the last period's turn and run, one period older."""
@@ -343,17 +365,22 @@ class Shield:
         keep = (moved[:, -1] <= periods) & (np.hypot(moved[:, 0], moved[:, 1]) <= 20.0)
         return moved[keep]
 
-    def _remember(self, pts: np.ndarray) -> None:
-        """Keep this frame's camera points in the height band (``pts``) within
-        ``CAMERA_MEMORY_M`` for ``camera_memory_periods``: a wall read at a few metres,
-        where the depth net is surer, stays in the checks as the vehicle nears it and the net,
-        with the wall filling the view, reads it farther than it is."""
-        if self.config.camera_memory_periods == 0:
-            return
-        near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= CAMERA_MEMORY_M]
-        new = np.zeros((len(near), 4), np.float32)
-        new[:, :3] = near
-        self._camera_pts = np.vstack([self._camera_pts, new])
+    def _recall(self, frame: str, seen: np.ndarray | None) -> np.ndarray | None:
+        """This period's camera points in ``frame``'s height band (``seen``: all of them in
+        that frame, or None) with those remembered there; the new ones within
+        ``CAMERA_MEMORY_M`` are kept for ``camera_memory_periods``: a wall read at a few
+        metres, where the depth net is surer, stays in the checks as the vehicle nears it and
+        the net, with the wall filling the view, reads it farther than it is."""
+        kept = self._camera_pts[frame]
+        pts = None if seen is None else self._in_band(seen)
+        if pts is not None and self.config.camera_memory_periods > 0:
+            near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= CAMERA_MEMORY_M]
+            new = np.zeros((len(near), 4), np.float32)
+            new[:, :3] = near
+            self._camera_pts[frame] = np.vstack([kept, new])
+        if not len(kept):
+            return pts
+        return kept[:, :3] if pts is None else np.vstack([pts, kept[:, :3]])
 
     def _in_band(self, pts: np.ndarray) -> np.ndarray:
         """The points in the body's height band, the only ones a corridor can hold (taken once
