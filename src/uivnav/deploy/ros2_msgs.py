@@ -1,9 +1,11 @@
 """ROS 2 plumbing shared by the ROS image source and the ``uivnav ros2`` node: the import check
-of the optional ``ros2`` extra, sensor_msgs/Image ⇄ RGB conversion, and an rclpy node spinning in
-its own thread. rclpy and the message packages are imported only when used."""
+of the optional ``ros2`` extra, sensor_msgs/Image ⇄ RGB conversion, sensor_msgs/Imu → the
+autopilot's attitude, and an rclpy node spinning in its own thread. rclpy and the message
+packages are imported only when used."""
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -52,6 +54,33 @@ def image_to_rgb(msg) -> np.ndarray:
     elif msg.encoding == "bgr8":
         arr = arr[:, :, ::-1]
     return np.ascontiguousarray(arr)
+
+
+def check_topic(topic: str, what: str) -> str:
+    """``topic`` if it is a ROS 2 topic name (absolute, private or relative), else an error."""
+    if not isinstance(topic, str) or not topic or not (topic[0] in "/~" or topic[0].isalpha()):
+        raise UivnavError(f"ROS 2 {what} topic {topic!r} is not a topic name")
+    return topic
+
+
+def imu_attitude(msg) -> tuple[float, float, float]:
+    """sensor_msgs/Imu orientation (REP 103: body x forward, y left, z up in an ENU world) as
+    the autopilot reports attitude (:class:`uivnav.deploy.vehicle.VehicleStatus`): roll, pitch
+    (nose up positive) and yaw (clockwise from north), radians. A message without an
+    orientation (REP 145: covariance[0] = -1) or with a zero or non-finite quaternion is an
+    error."""
+    if float(msg.orientation_covariance[0]) == -1.0:
+        raise UivnavError("IMU message carries no orientation (orientation_covariance[0] = -1)")
+    q = msg.orientation
+    w, x, y, z = (float(q.w), float(q.x), float(q.y), float(q.z))
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm) or norm < 1e-6:
+        raise UivnavError(f"IMU orientation ({x}, {y}, {z}, {w}) is not a rotation")
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch_down = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))  # about y left: nose down
+    yaw_ccw_east = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, -pitch_down, math.remainder(math.pi / 2 - yaw_ccw_east, 2 * math.pi)
 
 
 def rgb_to_image(rgb: np.ndarray, stamp=None, frame_id: str = "camera"):

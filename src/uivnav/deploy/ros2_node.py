@@ -17,7 +17,12 @@ MAVLink path with a :class:`RosTopicVehicle` that publishes instead of driving a
 Parameters (``--ros-args -p name:=value``): ``image_topic``, ``rate_hz``, ``frame_timeout_s``,
 ``grace_s``, ``alpha``, ``gain_pitch``, ``gain_yaw``, ``gain_surge``, ``gain_heave``,
 ``surge_command``, ``heave_command``, ``resize``, ``sonar`` (``udp:HOST:PORT`` or
-``serial:DEVICE[:BAUD]``: a forward Ping sonar for the safety layer; empty: camera only).
+``serial:DEVICE[:BAUD]``: a forward Ping sonar for the safety layer; empty: camera only),
+``imu_topic`` (a sensor_msgs/Imu topic with the vehicle's orientation, e.g. MAVROS's
+``/mavros/imu/data``: the attitude the survey memory dead-reckons with and the safety layer
+reads the pitch from, as ``ATTITUDE`` on the MAVLink path; empty: none, the memory then runs on
+the commanded heading, with a warning). An orientation older than ``imu_max_age_s`` counts as
+none; messages without a usable orientation are ignored and counted.
 
 rclpy's own signal handlers are not installed, so Ctrl-C reaches the loop's failsafe.
 """
@@ -26,22 +31,35 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
+import threading
+import time
 from dataclasses import dataclass, field, replace
 
 from uivnav.deploy.loop import DeployLoop, LoopConfig, RunSummary, TickRecord
 from uivnav.deploy.pwm import DOFS, PwmCommand, PwmConfig, pwm_to_command
-from uivnav.deploy.ros2_msgs import OwnNode, require_ros2, rgb_to_image
+from uivnav.deploy.ros2_msgs import OwnNode, check_topic, imu_attitude, require_ros2, rgb_to_image
 from uivnav.deploy.sources import RosImageSource
 from uivnav.deploy.vehicle import VehicleInterface, VehicleStatus
+from uivnav.errors import UivnavError
+
+log = logging.getLogger(__name__)
 
 
 class RosTopicVehicle(VehicleInterface):
-    """A 'vehicle' that publishes ``cmd_vel`` (ν per DOF) instead of driving an autopilot."""
+    """A 'vehicle' that publishes ``cmd_vel`` (ν per DOF) instead of driving an autopilot, and
+    reports the attitude of an ``imu_topic`` (sensor_msgs/Imu) when given one."""
 
     name = "ros2"
 
-    def __init__(self, node, pwm_config: PwmConfig) -> None:
+    def __init__(
+        self,
+        node,
+        pwm_config: PwmConfig,
+        imu_topic: str | None = None,
+        imu_max_age_s: float = 1.0,
+    ) -> None:
         from geometry_msgs.msg import Twist
 
         self.node = node
@@ -49,6 +67,26 @@ class RosTopicVehicle(VehicleInterface):
         self._pub = node.create_publisher(Twist, "~/cmd_vel", 10)
         self._armed = False
         self.mode = "ros2"
+        self.imu_max_age_s = imu_max_age_s
+        self.bad_imu = 0
+        self._lock = threading.Lock()
+        self._attitude: tuple[float, float, float] | None = None
+        self._attitude_at = -math.inf
+        if imu_topic:
+            from sensor_msgs.msg import Imu
+
+            node.create_subscription(Imu, check_topic(imu_topic, "IMU"), self._on_imu, 10)
+
+    def _on_imu(self, msg) -> None:
+        try:
+            attitude = imu_attitude(msg)
+        except UivnavError as exc:
+            self.bad_imu += 1
+            if self.bad_imu % 100 == 1:
+                log.warning("ros2: IMU message ignored (%d so far): %s", self.bad_imu, exc)
+            return
+        with self._lock:
+            self._attitude, self._attitude_at = attitude, time.monotonic()
 
     def connect(self) -> None:
         return
@@ -84,7 +122,16 @@ class RosTopicVehicle(VehicleInterface):
         self.send_pwm(PwmCommand.neutral())
 
     def status(self) -> VehicleStatus:
-        return VehicleStatus(connected=True, heartbeat_age_s=0.0, armed=self._armed, mode=self.mode)
+        with self._lock:
+            fresh = time.monotonic() - self._attitude_at <= self.imu_max_age_s
+            attitude = self._attitude if fresh else None
+        return VehicleStatus(
+            connected=True,
+            heartbeat_age_s=0.0,
+            armed=self._armed,
+            mode=self.mode,
+            attitude=attitude,
+        )
 
 
 class RosPublisher:
@@ -124,6 +171,15 @@ class Ros2Config:
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(mode=None))
     ros_args: tuple[str, ...] = ()
     sonar: str | None = None  # the forward Ping sonar for the safety layer (uivnav.deploy.ping)
+    imu_topic: str | None = None  # sensor_msgs/Imu topic of the vehicle's orientation
+    imu_max_age_s: float = 1.0  # an orientation older than this counts as none
+
+    def __post_init__(self) -> None:
+        if self.imu_topic:
+            check_topic(self.imu_topic, "IMU")
+        age = self.imu_max_age_s
+        if isinstance(age, bool) or not isinstance(age, (int, float)) or not 0 < age <= 60:
+            raise UivnavError(f"imu_max_age_s must be a number in (0, 60] s, got {age!r}")
 
 
 _PARAMS = ("rate_hz", "frame_timeout_s", "grace_s", "resize")
@@ -148,7 +204,10 @@ def run_ros2(cfg: Ros2Config, navigator) -> RunSummary:
     try:
         topic, loop_cfg = _apply_parameters(own.node, cfg)
         source = RosImageSource(topic, node=own.node)
-        vehicle = RosTopicVehicle(own.node, loop_cfg.pwm)
+        imu = own.node.declare_parameter("imu_topic", cfg.imu_topic or "").value or None
+        age = float(own.node.declare_parameter("imu_max_age_s", float(cfg.imu_max_age_s)).value)
+        checked = replace(cfg, imu_topic=imu, imu_max_age_s=age)  # the same checks as the options
+        vehicle = RosTopicVehicle(own.node, loop_cfg.pwm, checked.imu_topic, checked.imu_max_age_s)
         spec = own.node.declare_parameter("sonar", cfg.sonar or "").value or None
         with contextlib.ExitStack() as stack:
             sonar = None

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uivnav.deploy.ros2_msgs import OwnNode, image_to_rgb, require_ros2
+from uivnav.deploy.ros2_msgs import OwnNode, check_topic, image_to_rgb, require_ros2
 from uivnav.errors import UivnavError
 
 log = logging.getLogger(__name__)
@@ -334,9 +334,7 @@ class RosImageSource(FrameSource):
     name = "ros2"
 
     def __init__(self, topic: str, node=None) -> None:
-        if not topic or not (topic[0] in "/~" or topic[0].isalpha()):
-            raise UivnavError(f"ROS 2 image topic {topic!r} is not a topic name")
-        self.topic = topic
+        self.topic = check_topic(topic, "image")
         self._node = node
         self._own = None
         self._lock = threading.Lock()
