@@ -154,6 +154,22 @@ def test_echoes_swept_while_turning_are_remembered():
     assert forgotten <= 1 < remembered < 12  # kept turning until the wall left the corridor
 
 
+def test_a_fresh_reading_clears_remembered_echoes_in_its_beams_core():
+    # nose down, the sonar echoed off the seabed 4 m ahead; level again, it finds nothing there:
+    # the remembered echo, carried 1 m a period, must not reach the corridor
+    a = Action(3, 3)
+    s = _shield()
+    assert s.filter(a, sonar_m=4.0) is a
+    assert s.filter(a, sonar_m=None) is a  # a dropout clears nothing (3 m dead-reckoned)
+    assert len(s._echoes) == 1
+    assert [s.filter(a, sonar_m=math.inf) for _ in range(5)] == [a] * 5
+    assert len(s._echoes) == 0
+    edge = _shield()  # an echo 12° off the axis, near the beam's edge, is kept
+    edge._echoes = np.array([[2.0, 2.0 * math.tan(math.radians(12)), 0.0]])
+    edge.filter(Action(3, 3, 0.0), sonar_m=math.inf)
+    assert len(edge._echoes) == 1
+
+
 @pytest.mark.parametrize(
     "kw",
     [

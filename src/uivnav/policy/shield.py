@@ -50,7 +50,10 @@ A single beam sees only what is ahead, so the shield remembers the echoes of the
 ``echo_memory_periods`` periods (12) as points in the body frame, carried along by its own
 commands (the turn, or the attitude's heading change when known, then the period's run): a
 wall the sonar swept while the vehicle turned in place stays in the corridor checks of the
-bearings the policy turns back to.
+bearings the policy turns back to. A fresh reading clears the remembered echoes in the core of
+its beam (half its width) nearer than itself less ``ECHO_CLEAR_MARGIN_M``: the beam found
+nothing there, so an echo remembered there (the seabed ahead of a vehicle that was nose down,
+which as a point in the body frame would otherwise reach the corridor) is gone.
 
 The camera's points in the body's height band within ``CAMERA_MEMORY_M`` are remembered the
 same way, for ``camera_memory_periods`` periods: the depth net reads a wall that fills the view
@@ -86,6 +89,7 @@ log = logging.getLogger(__name__)
 SURGE_LEVELS = (1.0, 0.5)  # cruise, slow; below slow the shield stops and turns in place
 BEARINGS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)  # candidate corridors inside the camera's view
 CAMERA_MEMORY_M = 8.0  # camera points remembered up to this far (past every hand-back distance)
+ECHO_CLEAR_MARGIN_M = 0.5  # a fresh sonar reading clears remembered echoes this much nearer
 
 
 @dataclass(frozen=True)
@@ -283,9 +287,11 @@ class Shield:
             corridors.append(self._recall("level", None if seen is None else _levelled(seen, nose)))
         corridors = [pts for pts in corridors if pts is not None]
         sonar = self._sonar(sonar_m)
-        if self._sonar_fresh and math.isfinite(sonar):  # a new echo: remember it
-            self._echoes = np.vstack([self._echoes, [[sonar, 0.0, 0.0]]])
         half_beam = math.radians(cfg.sonar_beam_deg) / 2.0
+        if self._sonar_fresh:
+            self._clear_echoes(sonar, half_beam / 2.0)
+            if math.isfinite(sonar):  # a new echo: remember it
+                self._echoes = np.vstack([self._echoes, [[sonar, 0.0, 0.0]]])
 
         def ahead(bearing: float) -> float:
             cam = min((self.clearance(pts, bearing) for pts in corridors), default=math.inf)
@@ -387,6 +393,18 @@ class Shield:
         a period instead of in every bearing's :meth:`clearance`)."""
         cfg = self.config
         return pts[(pts[:, 2] >= -cfg.below_m) & (pts[:, 2] <= cfg.above_m)]
+
+    def _clear_echoes(self, reading: float, core: float) -> None:
+        """Forget the remembered echoes within ``core`` (rad) of the beam's axis nearer than a
+        fresh ``reading`` (less ``ECHO_CLEAR_MARGIN_M``): the beam found nothing there, so what
+        echoed there before (the seabed ahead of a nose-down vehicle, say) is not ahead now.
+        Only the beam's core clears: near its edge a thin post may give no echo."""
+        e = self._echoes
+        if not len(e):
+            return
+        in_beam = np.abs(np.arctan2(e[:, 1], e[:, 0])) <= core
+        nearer = np.hypot(e[:, 0], e[:, 1]) < reading - ECHO_CLEAR_MARGIN_M
+        self._echoes = e[~(in_beam & nearer)]
 
     def _echo_clearance(self, bearing: float) -> float:
         """Nearest remembered echo inside the corridor along ``bearing`` (inf: none)."""
