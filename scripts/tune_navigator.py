@@ -28,9 +28,13 @@ def parse(pairs: list[str]) -> dict[str, dict]:
         key, _, value = pair.partition("=")
         owner, _, name = key.partition(".")
         config = CONFIGS.get(owner)
-        types = {f.name: type(f.default) for f in fields(config)} if config else {}
+        scalars = (int, float)  # the fields a command line can set (not None, tuples, configs)
+        settable = list(fields(config)) if config else []
+        types = {f.name: type(f.default) for f in settable if type(f.default) in scalars}
         if name not in types:
-            raise SystemExit(f"tune_navigator: no field {key!r} (memory.FIELD or shield.FIELD)")
+            raise SystemExit(
+                f"tune_navigator: no number field {key!r} (memory.FIELD or shield.FIELD)"
+            )
         changes[owner][name] = types[name](value)
     return changes
 

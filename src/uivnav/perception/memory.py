@@ -139,7 +139,8 @@ class MemoryConfig:
             require_positive(getattr(self, name), f"memory {name}")
         for name in ("turn_cost_m_per_rad", "home_weight"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value >= 0):
                 raise UivnavError(f"memory {name} must be a finite number ≥ 0, got {value!r}")
         if not 0 <= self.max_pitch_deg <= 80:
             raise UivnavError(f"memory max_pitch_deg must be in [0, 80], got {self.max_pitch_deg}")
