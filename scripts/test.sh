@@ -10,6 +10,11 @@ if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null
     echo "note: chromium/chromedriver missing and not root: browser tests will be skipped" >&2
   fi
 fi
+# the install (torch's CUDA build among it) takes about 9 GB: say so before pip runs out of room
+free_kb=$(df -Pk . | awk 'NR==2 {print $4}')
+if [ "${free_kb:-0}" -lt $((10 * 1024 * 1024)) ]; then
+  echo "note: $((free_kb / 1024 / 1024)) GB free here; the install needs about 9 GB" >&2
+fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/pip install -q --upgrade pip
 .venv/bin/pip install -q -e '.[test,ros2,train,ray]'

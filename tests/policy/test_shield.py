@@ -16,18 +16,30 @@ from .synth import H, W
 CAM = CameraConfig(80, 60)
 
 
+def _body_rays(cam: CameraConfig, pitch: float = 0.0) -> np.ndarray:
+    """The pixel rays (N×3; a pixel's point is its ray × its z-depth) in the body frame of a
+    vehicle pitched up by ``pitch`` rad."""
+    rays = cam.pixel_rays().reshape(-1, 3).astype(np.float64)
+    return rays @ camera_to_world(0.0, pitch, cam.tilt_down_deg).T
+
+
 def wall_depth(
     distance_m: float, cam: CameraConfig = CAM, pitch: float = 0.0, top_m: float = math.inf
 ) -> np.ndarray:
     """Z-depth of a vertical wall ``distance_m`` ahead of the camera, up to ``top_m`` above it
     (far where it is not), seen with the nose pitched up by ``pitch`` rad."""
-    rays = (
-        cam.pixel_rays().reshape(-1, 3).astype(np.float64)
-        @ camera_to_world(0.0, pitch, cam.tilt_down_deg).T
-    )
+    rays = _body_rays(cam, pitch)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.where(rays[:, 0] > 0, distance_m / rays[:, 0], cam.max_range_m)
     depth[rays[:, 2] * depth > top_m] = cam.max_range_m
+    return np.minimum(depth, cam.max_range_m).reshape(cam.height, cam.width).astype(np.float32)
+
+
+def side_wall_depth(offset_m: float, cam: CameraConfig = CAM) -> np.ndarray:
+    """Z-depth of a vertical wall along the track ``offset_m`` to the left of the camera."""
+    rays = _body_rays(cam)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = np.where(rays[:, 1] > 0, offset_m / rays[:, 1], cam.max_range_m)
     return np.minimum(depth, cam.max_range_m).reshape(cam.height, cam.width).astype(np.float32)
 
 
@@ -67,6 +79,15 @@ def test_camera_clearance_allows_for_a_depth_net_that_reads_walls_too_far():
     assert fresh.filter(a, depth=wall_depth(10.0), sonar_m=2.2) is a
 
 
+def test_a_wall_alongside_read_too_far_may_be_in_the_corridor():
+    # read 0.6 m to the left, outside the 0.5 m half-width; a quarter too far, it is 0.48 m
+    a, depth = Action(3, 2), side_wall_depth(0.6)
+    assert _shield(depth_factor=1.0).filter(a, depth=depth) is a
+    wary = _shield()
+    assert wary.filter(a, depth=depth).surge == 0.0 and wary.state == "turn"
+    assert _shield().filter(a, depth=side_wall_depth(0.7)) is a  # 0.56 m: clear of it
+
+
 def test_a_nose_up_vehicle_held_level_by_the_surface_still_sees_the_wall_ahead():
     # pitched up 30° just under the surface (the wall's top): the body axis passes over the
     # wall, but the depth limit holds the vehicle level, into it
@@ -74,11 +95,17 @@ def test_a_nose_up_vehicle_held_level_by_the_surface_still_sees_the_wall_ahead()
     depth = wall_depth(2.0, pitch=nose, top_m=0.1)
     assert _shield().filter(a, depth=depth) is a  # attitude unknown: the body axis only
     assert _shield().filter(a, depth=depth, pitch=nose) == Action(3, 2, 0.5)  # 1.6 m: slow
-    # the level corridor's memory is carried level: read at 3.2 m, then too far, it is 2.2 m
+    # the level corridor's memory is carried level: read at 3.2 m (2.56 m after the factor),
+    # then too far, it is 1.56 m away
     s = _shield()
     assert s.filter(a, depth=wall_depth(3.2, pitch=nose, top_m=0.1), pitch=nose) is a
     far = wall_depth(6.0, pitch=nose, top_m=0.1)
     assert s.filter(a, depth=far, pitch=nose) == Action(3, 2, 0.5)
+    # the factor brings the points nearer in the level frame, keeping their height: the wall's
+    # top, read at 6 m, stays in the level band (at 4.8 m), remembered 3.8, 2.8 and 1.8 m away
+    s, far = _shield(), wall_depth(10.0, pitch=nose, top_m=0.1)
+    assert s.filter(a, depth=wall_depth(6.0, pitch=nose, top_m=0.1), pitch=nose) is a
+    assert [s.filter(a, depth=far, pitch=nose) for _ in range(3)] == [a, a, Action(3, 2, 0.5)]
 
 
 def test_a_wall_read_nearer_earlier_is_remembered_as_the_vehicle_closes_in():
@@ -87,7 +114,7 @@ def test_a_wall_read_nearer_earlier_is_remembered_as_the_vehicle_closes_in():
         s = _shield(camera_memory_periods=periods)
         assert s.filter(a, depth=wall_depth(3.2)) is a  # 2.56 m after the factor: cruise
         # a cruise period (1 m) later the net, the wall filling the view, reads it at 6 m;
-        # remembered, it is 2.2 m away (1.76 m after the factor): slow down
+        # remembered (as near as the factor allows), it is 1.56 m away: slow down
         assert s.filter(a, depth=wall_depth(6.0)) == expected
 
 

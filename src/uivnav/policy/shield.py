@@ -27,12 +27,14 @@ guards, 0.25 m high, the sim's 0.15 m bottom clearance) with 0.2 m around it; ``
 The camera (80°×64°, tilted 30° down) sees the corridor's full width from 0.6 m ahead and its
 top up to the horizon, so what the margin does not cover is the sonar's to see.
 
-The camera's clearance is the predicted depth's divided by ``depth_factor`` (1.25), so the
-thresholds hold while the depth net puts an obstacle up to 25 % farther than it is: the error
-band of δ<1.25, beyond which a prediction counts as *too far* (the dangerous error, measured by
-``uivnav perception-eval`` on obstacle pixels by range). Near walls the net errs too far more
-often than too near (docs/safety.md), and a margin in metres cannot cover an error that grows
-with the range. The sonar's range is taken as it is.
+The camera's points are checked as near as they may be: their horizontal position divided by
+``depth_factor`` (1.25), so the thresholds hold while the depth net puts an obstacle up to 25 %
+farther than it is, ahead of the vehicle and beside its corridor alike (a wall read 0.6 m to
+the side may be 0.48 m off, inside the corridor): the error band of δ<1.25, beyond which a
+prediction counts as *too far* (the dangerous error, measured by ``uivnav perception-eval`` on
+obstacle pixels by range). Near walls the net errs too far more often than too near
+(docs/safety.md), and a margin in metres cannot cover an error that grows with the range. The
+points are remembered as near as that, too. The sonar's range is taken as it is.
 
 With the nose up (the attitude's pitch, when known) the vehicle flies along its body axis unless
 a depth limit holds it level (the surface, the altitude ceiling): then the body-axis corridor
@@ -100,7 +102,7 @@ class ShieldConfig:
     below_m: float = 0.35
     above_m: float = 0.33
     margin_m: float = 0.5
-    depth_factor: float = 1.25  # the camera's clearance is the predicted depth's ÷ this
+    depth_factor: float = 1.25  # the camera's points are checked this much nearer
     hysteresis_m: float | None = None  # None: one cruise period (speed × period)
     min_pixels: int = 10
     sonar_min_m: float = 0.3
@@ -211,6 +213,16 @@ class Shield:
         ok = np.isfinite(d) & (d > 0)
         return rays[ok] * d[ok, None]
 
+    def _conservative(self, pts: np.ndarray) -> np.ndarray:
+        """A corridor frame's camera points as near as ``depth_factor`` allows: their position
+        in the frame's plane (x, y) divided by it, toward the camera, so that a point read too
+        far is checked where it may be, ahead and to the side. Heights are taken as read (in
+        the level frame, after levelling): the height band has its own margin, and raising the
+        seabed's points would put the seabed ahead of a low-flying vehicle into its corridor."""
+        out = pts.copy()
+        out[:, :2] /= self.config.depth_factor
+        return out
+
     def clearance(self, pts: np.ndarray, bearing: float) -> float:
         """Distance to the obstacle nearest in the corridor along ``bearing`` (rad, CCW from
         the body axis): the ``min_pixels``-th nearest point in the box (inf when fewer)."""
@@ -282,9 +294,11 @@ class Shield:
         self._move_remembered(heading)
         nose = 0.0 if pitch is None else float(pitch)
         seen = None if depth is None else self.points(depth)
-        corridors = [self._recall("body", seen)]  # along the body axis, and level when nose up
+        # along the body axis, and level when nose up; each frame's points as near as may be
+        corridors = [self._recall("body", None if seen is None else self._conservative(seen))]
         if nose > 0:
-            corridors.append(self._recall("level", None if seen is None else _levelled(seen, nose)))
+            level = None if seen is None else self._conservative(_levelled(seen, nose))
+            corridors.append(self._recall("level", level))
         corridors = [pts for pts in corridors if pts is not None]
         sonar = self._sonar(sonar_m)
         half_beam = math.radians(cfg.sonar_beam_deg) / 2.0
@@ -295,7 +309,6 @@ class Shield:
 
         def ahead(bearing: float) -> float:
             cam = min((self.clearance(pts, bearing) for pts in corridors), default=math.inf)
-            cam /= cfg.depth_factor
             room = min(cam, self._echo_clearance(bearing))
             return min(room, sonar) if abs(bearing) <= half_beam + 1e-9 else room
 
