@@ -21,6 +21,12 @@ from uivnav.policy import shield  # noqa: E402
 CONFIGS = {"memory": memory.MemoryConfig, "shield": shield.ShieldConfig}
 
 
+def _refuse(message: str) -> None:
+    """One line on stderr and exit status 2, as the CLI does for bad input."""
+    print(f"error: tune_navigator: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def parse(pairs: list[str]) -> dict[str, dict]:
     """``{"memory": {field: value}, "shield": {...}}`` from ``memory.FIELD=VALUE`` pairs."""
     changes: dict[str, dict] = {name: {} for name in CONFIGS}
@@ -32,10 +38,11 @@ def parse(pairs: list[str]) -> dict[str, dict]:
         settable = list(fields(config)) if config else []
         types = {f.name: type(f.default) for f in settable if type(f.default) in scalars}
         if name not in types:
-            raise SystemExit(
-                f"tune_navigator: no number field {key!r} (memory.FIELD or shield.FIELD)"
-            )
-        changes[owner][name] = types[name](value)
+            _refuse(f"no number field {key!r} (memory.FIELD or shield.FIELD)")
+        try:
+            changes[owner][name] = types[name](value)
+        except ValueError:
+            _refuse(f"{key} takes a {types[name].__name__}, got {value!r}")
     return changes
 
 

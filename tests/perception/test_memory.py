@@ -120,6 +120,7 @@ def test_no_attitude_warns_once_and_falls_back_to_the_commanded_heading(caplog):
         {"step_m": float("nan")},
         {"recent_periods": 0},
         {"search_patience": -1},
+        {"search_patience": True},
         {"home_weight": float("nan")},
         {"turn_cost_m_per_rad": -1.0},
         {"extent_m": 1e9},

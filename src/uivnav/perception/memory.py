@@ -120,7 +120,7 @@ class MemoryConfig:
     def __post_init__(self) -> None:
         for name, lo in (("recent_periods", 1), ("stall_periods", 1), ("search_patience", 0)):
             value = getattr(self, name)
-            if not (isinstance(value, int) and lo <= value <= 1000):
+            if isinstance(value, bool) or not (isinstance(value, int) and lo <= value <= 1000):
                 raise UivnavError(f"memory {name} must be an integer in {lo}..1000, got {value!r}")
         if not (isinstance(self.min_new_ooi_px, int) and self.min_new_ooi_px >= 0):
             raise UivnavError(f"memory min_new_ooi_px must be ≥ 0, got {self.min_new_ooi_px!r}")

@@ -213,16 +213,6 @@ class Shield:
         ok = np.isfinite(d) & (d > 0)
         return rays[ok] * d[ok, None]
 
-    def _conservative(self, pts: np.ndarray) -> np.ndarray:
-        """A corridor frame's camera points as near as ``depth_factor`` allows: their position
-        in the frame's plane (x, y) divided by it, toward the camera, so that a point read too
-        far is checked where it may be, ahead and to the side. Heights are taken as read (in
-        the level frame, after levelling): the height band has its own margin, and raising the
-        seabed's points would put the seabed ahead of a low-flying vehicle into its corridor."""
-        out = pts.copy()
-        out[:, :2] /= self.config.depth_factor
-        return out
-
     def clearance(self, pts: np.ndarray, bearing: float) -> float:
         """Distance to the obstacle nearest in the corridor along ``bearing`` (rad, CCW from
         the body axis): the ``min_pixels``-th nearest point in the box (inf when fewer)."""
@@ -294,11 +284,9 @@ class Shield:
         self._move_remembered(heading)
         nose = 0.0 if pitch is None else float(pitch)
         seen = None if depth is None else self.points(depth)
-        # along the body axis, and level when nose up; each frame's points as near as may be
-        corridors = [self._recall("body", None if seen is None else self._conservative(seen))]
+        corridors = [self._recall("body", seen)]  # along the body axis, and level when nose up
         if nose > 0:
-            level = None if seen is None else self._conservative(_levelled(seen, nose))
-            corridors.append(self._recall("level", level))
+            corridors.append(self._recall("level", None if seen is None else _levelled(seen, nose)))
         corridors = [pts for pts in corridors if pts is not None]
         sonar = self._sonar(sonar_m)
         half_beam = math.radians(cfg.sonar_beam_deg) / 2.0
@@ -386,12 +374,21 @@ class Shield:
 
     def _recall(self, frame: str, seen: np.ndarray | None) -> np.ndarray | None:
         """This period's camera points in ``frame``'s height band (``seen``: all of them in
-        that frame, or None) with those remembered there; the new ones within
-        ``CAMERA_MEMORY_M`` are kept for ``camera_memory_periods``: a wall read at a few
-        metres, where the depth net is surer, stays in the checks as the vehicle nears it and
-        the net, with the wall filling the view, reads it farther than it is."""
+        that frame, or None), as near as ``depth_factor`` allows, with those remembered there;
+        the new ones within ``CAMERA_MEMORY_M`` are kept for ``camera_memory_periods``: a wall
+        read at a few metres, where the depth net is surer, stays in the checks as the vehicle
+        nears it and the net, with the wall filling the view, reads it farther than it is.
+
+        As near as the factor allows: a point's position in the frame's plane (x, y) divided by
+        it, toward the camera, so that a point read too far is checked where it may be, ahead
+        and to the side. Heights are taken as read (in the level frame, after levelling): the
+        band has its own margin, and raising the seabed's points would put the seabed ahead of
+        a low-flying vehicle into its corridor."""
         kept = self._camera_pts[frame]
-        pts = None if seen is None else self._in_band(seen)
+        pts = None
+        if seen is not None:
+            pts = self._in_band(seen)  # a copy; the factor leaves heights, so the band first
+            pts[:, :2] /= self.config.depth_factor
         if pts is not None and self.config.camera_memory_periods > 0:
             near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= CAMERA_MEMORY_M]
             new = np.zeros((len(near), 4), np.float32)
