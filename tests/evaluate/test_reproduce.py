@@ -9,8 +9,9 @@ from uivnav.cli import main
 from uivnav.evaluate.reproduce import FINE_TUNE_LR, ReproduceConfig, sha256
 from uivnav.policy.model import load_checkpoint
 
-STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock", "policy_data", "bc",
-          "dagger", "models", "benchmark")  # fmt: skip
+PERCEPTION = ("data_oyster", "data_rock", "data_obstacle", "depth", "obstacle_depth",
+              "seg_oyster", "seg_rock")  # fmt: skip
+STAGES = (*PERCEPTION, "policy_data", "bc", "dagger", "models", "benchmark")
 
 
 @pytest.mark.slow
@@ -24,6 +25,13 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
         assert sha256(out / "models" / name) == digest
     assert manifest["perception"]["rock"]["seg"] == "seg_rock.onnx"
     assert manifest["data_sizes"]["depth_and_seg_oyster_frames"] == (2 + 1) * 6  # a tank too
+    # the safety layer's own depth net, on the same sites with frames posed by obstacles
+    assert manifest["perception"]["oyster"]["obstacle_depth"] == "obstacle_depth.onnx"
+    assert manifest["data_sizes"]["obstacle_depth_frames"] == (2 + 1) * 6
+    obstacle_train = json.loads((out / "obstacle_depth" / "stage.json").read_text())
+    assert obstacle_train["params"]["depth_loss"] == "log-berhu"
+    near = pd.read_csv(out / "data_obstacle" / "frames.csv")["near_obstacle"]
+    assert near.sum() > 0
     depth_train = json.loads((out / "depth" / "stage.json").read_text())
     assert depth_train["params"]["perception_obstacle_weight"] == 2.0
     rows = pd.read_csv(out / "benchmark" / "results" / "metrics.csv")
@@ -41,9 +49,9 @@ def test_tiny_reproduce_runs_every_stage_and_resumes(tmp_path, capsys):
     argv = ["reproduce", "--profile", "tiny", "--out", str(again), "--threads", "1",
             "--perception-from", str(out / "models")]  # fmt: skip
     assert main(argv) == 0
-    assert {d.name for d in again.iterdir() if d.is_dir()} == set(STAGES[5:])
+    assert {d.name for d in again.iterdir() if d.is_dir()} == set(STAGES) - set(PERCEPTION)
     kept = json.loads((again / "models" / "manifest.json").read_text())
-    for name in ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx"):
+    for name in ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx", "obstacle_depth.onnx"):
         assert kept["sha256"][name] == manifest["sha256"][name]
     assert kept["sha256"]["policy.onnx"] == sha256(again / "models" / "policy.onnx")
     assert kept["validation"]["depth"] == manifest["validation"]["depth"]
@@ -134,7 +142,7 @@ def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
     assert dr["data_rock"]["perception_altitude_m"] == (1.2, 8.0)
     assert dr["depth"] == plain["depth"]  # the training recipe is the default one
     changed = {name for name in plain if plain[name] != dr[name]}
-    assert changed == {"data_oyster", "data_rock"}  # the nets follow through their deps
+    assert changed == {"data_oyster", "data_rock", "data_obstacle"}  # nets follow their deps
     aug = replace(PROFILES["quick_dr"], perception_augment=True, perception_depth_loss="berhu+grad")
     PROFILES["_aug"] = aug
     try:

@@ -1,3 +1,4 @@
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -96,6 +97,18 @@ def test_near_share_faces_obstacles_and_keeps_the_other_frames(tmp_path, dataset
     pd.testing.assert_frame_equal(read_frames(again), b)
     with pytest.raises(UivnavError, match="near_share"):
         DatasetConfig(near_share=1.5)
+    # a wider heading spread turns the near frames about the same poses (the obstacle beside
+    # the vehicle, at the edge of the view); every other frame stays as it was
+    wide = read_frames(make_dataset(replace(cfg, out=str(tmp_path / "d"), near_heading_sd_deg=70)))
+    pd.testing.assert_frame_equal(wide.loc[~moved, pose], b.loc[~moved, pose])
+    pd.testing.assert_frame_equal(wide.loc[moved, pose[:3]], b.loc[moved, pose[:3]])
+    turned = np.abs(
+        (wide.loc[moved, "heading_deg"] - b.loc[moved, "heading_deg"] + 180) % 360 - 180
+    )
+    assert (turned > 0).all()
+    for bad in (-1.0, 91.0, math.nan):
+        with pytest.raises(UivnavError, match="near_heading_sd_deg"):
+            DatasetConfig(near_heading_sd_deg=bad)
 
 
 def test_resume_refuses_another_run(tmp_path, tiny_dataset, dataset_config):

@@ -71,6 +71,29 @@ def test_perception_predict_and_sources_agree(tmp_path):
     assert d3.shape == (2 * H, 2 * W) and s3.shape == (2 * H, 2 * W)
 
 
+def test_obstacle_depth_net_is_read_apart_from_the_ir_depth(tmp_path):
+    nets, other = _nets(tmp_path), _nets(tmp_path / "other", seed=1)
+    rgb = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    plain = Perception.load(nets["depth"][1], nets["seg"][1], threads=1)
+    assert plain.predict_obstacle_depth(rgb) is None
+    both = Perception.load(
+        nets["depth"][1], nets["seg"][1], threads=1, obstacle_depth=other["depth"][1]
+    )
+    depth, _ = both.predict(rgb)
+    np.testing.assert_array_equal(depth, plain.predict(rgb)[0])  # the IR's depth is unchanged
+    near = both.predict_obstacle_depth(rgb)
+    assert near.shape == (H, W) and near.dtype == np.float32
+    ref = Perception.load(other["depth"][1], nets["seg"][1], threads=1).predict(rgb)[0]
+    np.testing.assert_array_equal(near, ref)
+    assert not np.array_equal(near, depth)
+    assert both.describe()["obstacle_depth_model"].endswith("depth.pt")
+    with pytest.raises(UivnavError, match="expected a 'depth'"):
+        Perception.load(nets["depth"][1], nets["seg"][1], obstacle_depth=nets["seg"][1])
+    user = _user_model(tmp_path / "user.onnx", [1, 3, H, W], [1, 1, H, W])
+    with pytest.raises(UivnavError, match="must be one of ours"):
+        Perception.load(nets["depth"][1], nets["seg"][1], obstacle_depth=user)
+
+
 def test_wrong_kind_and_bad_frames(tmp_path):
     nets = _nets(tmp_path)
     with pytest.raises(UivnavError, match="expected a 'seg'"):

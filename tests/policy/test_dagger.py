@@ -70,6 +70,26 @@ def test_bad_dagger_configs(tmp_path):
         DaggerConfig(dataset=str(tmp_path), depth_model="d.onnx")
     with pytest.raises(UivnavError, match="tanks"):
         DaggerConfig(dataset=str(tmp_path), tanks=-1)
+    with pytest.raises(UivnavError, match="goes with --depth-model"):
+        DaggerConfig(dataset=str(tmp_path), obstacle_depth_model="o.onnx")
+
+
+def test_nets_flights_give_the_shield_the_obstacle_depth_net(tmp_path):
+    from uivnav.perception.nets import Checkpoint, build, preset
+    from uivnav.perception.onnx_io import export_onnx
+    from uivnav.policy.dagger import _Flyer
+
+    paths = {}
+    for name, kind in (("depth", "depth"), ("seg", "seg"), ("obstacle", "depth")):
+        cfg = preset("tiny", kind, input_size=(24, 32))
+        paths[name] = str(export_onnx(build(cfg, 0), Checkpoint(cfg), tmp_path / f"{name}.onnx"))
+    nets = {"controller": "nets", "depth_model": paths["depth"], "seg_model": paths["seg"]}
+    plain = _Flyer(DaggerConfig(dataset=str(tmp_path), **nets))
+    both = _Flyer(
+        DaggerConfig(dataset=str(tmp_path), obstacle_depth_model=paths["obstacle"], **nets)
+    )
+    assert plain.perception.obstacle_depth_model is None
+    assert both.perception.obstacle_depth_model.name == paths["obstacle"]
 
 
 # --- DAgger with the seen IR and the confined-water teacher --------------------------------------

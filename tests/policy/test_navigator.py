@@ -185,6 +185,34 @@ def test_default_loads_the_manifest_models(shipped_dir, tmp_path):
         Navigator.default("rock", models_dir=shipped_dir)
 
 
+def test_the_shield_reads_the_obstacle_depth_net_of_the_manifest(shipped_dir, tmp_path):
+    from uivnav.perception.nets import Checkpoint, build, preset
+    from uivnav.perception.onnx_io import export_onnx as export_net
+    from uivnav.policy.shield import Shield
+
+    root = tmp_path / "models"
+    root.mkdir()
+    for f in shipped_dir.iterdir():
+        (root / f.name).write_bytes(f.read_bytes())
+    cfg = preset("tiny", "depth", input_size=(H, W))
+    export_net(build(cfg, 1), Checkpoint(cfg), root / "obstacle_depth.onnx")
+    manifest = json.loads((root / "manifest.json").read_text())
+    manifest["perception"]["oyster"]["obstacle_depth"] = "obstacle_depth.onnx"
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    rgb = np.random.default_rng(0).integers(0, 256, (H, W, 3), np.uint8)
+    plain, both = (Navigator.default("oyster", models_dir=d) for d in (shipped_dir, root))
+    for nav in (plain, both):
+        nav.shield = Shield()
+        nav.act(rgb)
+    np.testing.assert_array_equal(plain.last_ir, both.last_ir)  # the policy's input is the same
+    np.testing.assert_array_equal(both.last_depth, both.perception.predict_obstacle_depth(rgb))
+    assert not np.array_equal(both.last_depth, plain.last_depth)
+    manifest["perception"]["oyster"]["obstacle_depth"] = 3
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UivnavError, match="obstacle_depth must be a file name"):
+        Navigator.default("oyster", models_dir=root)
+
+
 def test_benchmark_methods_fly_the_shipped_models(shipped_dir, tmp_path):
     from uivnav.evaluate.benchmark import METHODS, MethodContext
     from uivnav.sim.camera import CameraConfig

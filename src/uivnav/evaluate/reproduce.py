@@ -5,6 +5,8 @@ Stages, in the data flow's order (each in its own folder under ``--out``):
 1. ``data_oyster``, ``data_rock`` — perception datasets rendered on procedurally generated
    sites (never the benchmark scenarios).
 2. ``depth`` — the U-Net depth net (berHu), trained on the oyster data.
+   ``data_obstacle`` and ``obstacle_depth``: the obstacle depth net the safety layer reads,
+   trained (log-berHu) on the same sites with a share of frames posed by obstacles.
 3. ``seg_oyster``, ``seg_rock`` — one segmentation net per OOI kind (Jaccard). The rock net is
    the only thing retrained for the domain-invariance experiment.
 4. ``policy_data`` — survey frames on other generated oyster sites (with ``tanks``, walled
@@ -42,10 +44,18 @@ from uivnav.parallel.tasks import RayConfig, connect
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 NETS = ("depth.onnx", "seg_oyster.onnx", "seg_rock.onnx")  # a models folder's perception nets
-PERCEPTION_STAGES = ("data_oyster", "data_rock", "depth", "seg_oyster", "seg_rock")
+OBSTACLE_NET = "obstacle_depth.onnx"  # the safety layer's depth net (optional in a models folder)
+PERCEPTION_STAGES = (
+    "data_oyster", "data_rock", "data_obstacle", "depth", "obstacle_depth", "seg_oyster",
+    "seg_rock",
+)  # fmt: skip
+# the obstacle depth net's loss: log depth, so that an error counts relative to the range (a
+# pillar 0.5 m away read at 2 m costs more than the seabed 15 m away read at 16.5 m)
+OBSTACLE_RECIPE = {"depth_loss": "log-berhu", "obstacle_weight": 2.0, "augment": False}
 FINE_TUNE_LR = 3e-4  # the policy's learning rate with policy_init (from scratch: 1e-3)
-PERCEPTION_SIZES = ("depth_and_seg_oyster_frames", "seg_rock_frames")  # manifest data_sizes
-PERCEPTION_FIGURES = ("depth", "seg_oyster", "seg_rock")  # manifest validation
+# manifest data_sizes and validation
+PERCEPTION_SIZES = ("depth_and_seg_oyster_frames", "seg_rock_frames", "obstacle_depth_frames")
+PERCEPTION_FIGURES = ("depth", "seg_oyster", "seg_rock", "obstacle_depth")
 
 
 @dataclass(frozen=True)
@@ -69,6 +79,11 @@ class Profile:
     perception_augment: bool = False
     perception_depth_loss: str = "berhu"
     perception_obstacle_weight: float = 1.0  # depth loss weight of obstacle pixels
+    # the obstacle depth net (docs/perception/README.md): the oyster data's sites with a share
+    # of frames posed by an obstacle, facing it or beside the vehicle, and a loss on log depth
+    obstacle_near_share: float = 0.3
+    obstacle_near_heading_sd_deg: float = 45.0
+    obstacle_epochs: int = 24
     policy_sites: int = 60
     policy_tanks: int = 12  # walled test tanks in the policy data with --tanks, besides the reefs
     policy_frames: int = 80  # per site
@@ -96,6 +111,7 @@ PROFILES = {
         perception_preset="tiny",
         perception_obstacle_weight=2.0,
         perception_epochs=1,
+        obstacle_epochs=1,
         policy_sites=2,
         policy_tanks=1,
         policy_frames=8,
@@ -238,26 +254,34 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     tuned = {} if cfg.policy_init is None else {"init": sha256(Path(cfg.policy_init)), **lr}
     size = {"width": p.width, "height": p.height}
 
-    def dataset(ooi: str, sites: int, frames: int, seed: int, tanks: int = 0, near: float = 0.0):
+    def dataset(
+        ooi: str, sites: int, frames: int, seed: int, tanks: int = 0, near: float = 0.0,
+        near_sd: float = DatasetConfig.near_heading_sd_deg,
+    ):  # fmt: skip
         def run(folder: Path) -> dict:
             make_dataset(DatasetConfig(
                 out=str(folder), sites=sites, tanks=tanks, frames=frames, ooi=ooi, seed=seed,
                 progress=cfg.progress, ray=cfg.ray, randomize=p.perception_randomize,
-                altitude_m=p.perception_altitude_m, near_share=near, **size,
+                altitude_m=p.perception_altitude_m, near_share=near, near_heading_sd_deg=near_sd,
+                **size,
             ))  # fmt: skip
             return {"frames": (sites + tanks) * frames, "sites": sites, "tanks": tanks}
 
         return run
 
-    def perception(task: str, data: str, ooi: str | None):
+    def perception(task: str, data: str, ooi: str | None, **recipe):
         def run(folder: Path) -> dict:
+            train = {
+                "epochs": p.perception_epochs, "augment": p.perception_augment,
+                "depth_loss": p.perception_depth_loss,
+                "obstacle_weight": p.perception_obstacle_weight if task == "depth" else 1.0,
+                **recipe,
+            }  # fmt: skip
             result = train_perception(PerceptionTrain(
                 task=task, data=str(root / data), out=str(folder), preset=p.perception_preset,
-                epochs=p.perception_epochs, ooi=ooi, seed=cfg.seed, device=cfg.device,
-                threads=cfg.threads, bf16=cfg.bf16 and cfg.device == "cpu",
-                progress=cfg.progress, command=cfg.command, augment=p.perception_augment,
-                depth_loss=p.perception_depth_loss,
-                obstacle_weight=p.perception_obstacle_weight if task == "depth" else 1.0,
+                ooi=ooi, seed=cfg.seed, device=cfg.device, threads=cfg.threads,
+                bf16=cfg.bf16 and cfg.device == "cpu", progress=cfg.progress,
+                command=cfg.command, **train,
             ))  # fmt: skip
             print(result.report())
             return {"onnx": str(Path(result.onnx).resolve()), "metrics": result.metrics}
@@ -305,8 +329,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             dataset=str(data), out=str(folder / "runs"), rounds=p.dagger_rounds,
             profile=p.dagger_profile, policy=bc_policy, sites=p.dagger_sites, tanks=dagger_tanks,
             epochs=p.dagger_epochs, sonar=p.dagger_sonar, controller="nets",
-            depth_model=str(net("depth")),
-            seg_model=str(net("seg_oyster")), seed=cfg.seed + 4000,
+            depth_model=str(net("depth")), seg_model=str(net("seg_oyster")),
+            obstacle_depth_model=_obstacle_net(root, cfg.perception_from), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
                    "bf16": cfg.bf16 and cfg.device == "cpu", **lr},
             command=cfg.command, progress=cfg.progress, ray=cfg.ray,
@@ -339,7 +363,11 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     perc.update(changed("perception_augment", "perception_depth_loss"))
     drawn = changed("perception_randomize", "perception_altitude_m")
     kept = cfg.perception_from is not None
-    nets = {"nets": {n: sha256(Path(cfg.perception_from) / n) for n in NETS}} if kept else {}
+    nets = {}
+    if kept:  # the obstacle net enters the stamp only where the folder has one
+        folder = Path(cfg.perception_from)
+        held = [n for n in (*NETS, OBSTACLE_NET) if n in NETS or (folder / n).is_file()]
+        nets = {"nets": {n: sha256(folder / n) for n in held}}
     stages = [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
                                      cfg.seed + 1000, p.perception_tanks,
@@ -347,11 +375,21 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
               {**size, "sites": p.perception_sites, "frames": p.perception_frames,
                "seed": cfg.seed, **drawn,
                **changed("perception_tanks", "perception_near_share")}),
+        Stage("data_obstacle", dataset("oyster", p.perception_sites, p.perception_frames,
+                                       cfg.seed + 1000, p.perception_tanks,
+                                       p.obstacle_near_share, p.obstacle_near_heading_sd_deg),
+              {**size, "sites": p.perception_sites, "frames": p.perception_frames,
+               "seed": cfg.seed, "tanks": p.perception_tanks, **drawn,
+               **{k: sized[k] for k in ("obstacle_near_share", "obstacle_near_heading_sd_deg")}}),
         Stage("data_rock", dataset("rock", p.rock_sites, p.perception_frames, cfg.seed + 2000),
               {**size, "sites": p.rock_sites, "frames": p.perception_frames, "seed": cfg.seed,
                **drawn}),
         Stage("depth", perception("depth", "data_oyster", None),
               {**perc, **changed("perception_obstacle_weight")}, ("data_oyster",)),
+        Stage("obstacle_depth", perception("depth", "data_obstacle", None,
+                                           **OBSTACLE_RECIPE, epochs=p.obstacle_epochs),
+              {**size, "perception_preset": p.perception_preset, **OBSTACLE_RECIPE,
+               "epochs": p.obstacle_epochs}, ("data_obstacle",)),
         Stage("seg_oyster", perception("seg", "data_oyster", "oyster"), perc, ("data_oyster",)),
         Stage("seg_rock", perception("seg", "data_rock", "rock"), perc, ("data_rock",)),
         Stage("policy_data", policy_data, {**size, "sites": p.policy_sites,
@@ -362,9 +400,10 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
               "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
-              "memory": True, "shield": True, **lr}, ("bc",)),
+              "memory": True, "shield": True, **lr},
+              ("bc",) if kept else ("bc", "obstacle_depth")),
         Stage("models", models, nets, ("dagger",) if kept else
-              ("depth", "seg_oyster", "seg_rock", "dagger")),
+              ("depth", "obstacle_depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
               "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),
     ]  # fmt: skip
@@ -383,6 +422,13 @@ def _net(root: Path, perception_from: str | None, stage: str) -> Path:
     return Path(perception_from) / f"{stage}.onnx"
 
 
+def _obstacle_net(root: Path, perception_from: str | None) -> str | None:
+    """The obstacle depth net the shield reads: trained under ``root``, or kept from the models
+    folder ``perception_from`` (None when that folder has none)."""
+    path = _net(root, perception_from, OBSTACLE_NET.removesuffix(".onnx"))
+    return str(path) if perception_from is None or path.is_file() else None
+
+
 def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
     """Collect the final ONNX models into ``folder`` with a manifest (the shipped layout)."""
     from uivnav.policy.model import load_checkpoint
@@ -394,6 +440,9 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
     stamps = {s: json.loads((root / s / "stage.json").read_text()) for s in trained}
     policy_pt = Path(stamps["dagger"]["result"]["policy"])
     files = {n: _net(root, cfg.perception_from, n.removesuffix(".onnx")) for n in NETS}
+    obstacle = _obstacle_net(root, cfg.perception_from)
+    if obstacle is not None:  # a kept folder may have none: the shield then reads the IR's depth
+        files[OBSTACLE_NET] = Path(obstacle)
     for name, src in files.items():
         shutil.copyfile(src, folder / name)
     export_onnx(*load_checkpoint(policy_pt), folder / "policy.onnx")
@@ -405,16 +454,18 @@ def write_models(root: Path, folder: Path, cfg: ReproduceConfig) -> dict:
             "validation": {k: source.get("validation", {}).get(k) for k in PERCEPTION_FIGURES},
         }
     else:
-        frames = [stamps[k]["result"]["frames"] for k in ("data_oyster", "data_rock")]
+        data = ("data_oyster", "data_rock", "data_obstacle")
+        frames = [stamps[k]["result"]["frames"] for k in data]
         perception = {
             "sizes": dict(zip(PERCEPTION_SIZES, frames, strict=True)),
             "validation": {k: stamps[k]["result"]["metrics"] for k in PERCEPTION_FIGURES},
         }
+    shield = {"obstacle_depth": OBSTACLE_NET} if OBSTACLE_NET in files else {}
     manifest = {
         "policy": "policy.onnx",
         "perception": {
-            "oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx"},
-            "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx"},
+            "oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx", **shield},
+            "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx", **shield},
         },
         "command": cfg.command,
         "profile": cfg.profile,
@@ -474,7 +525,7 @@ def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
                      "manifest, copied into `models/manifest.json`)")  # fmt: skip
     if cfg.policy_init is not None:
         lines.append(f"- policy fine-tuned from `{cfg.policy_init}` (lr {FINE_TUNE_LR:g})")
-    for name in ("depth", "seg_oyster", "seg_rock", "bc"):
+    for name in ("depth", "obstacle_depth", "seg_oyster", "seg_rock", "bc"):
         if name in PERCEPTION_FIGURES and cfg.perception_from is not None:
             continue
         metrics = results.get(name, {}).get("metrics", {})

@@ -53,6 +53,9 @@ class DatasetConfig:
     # share of each site's frames posed facing an obstacle 0.4–2.5 m away (the range the safety
     # layer must read; the survey walk keeps clearance_m), drawn from their own generator
     near_share: float = 0.0
+    # spread (σ) of a near frame's heading about the obstacle: 20° faces it; 45° also puts it
+    # beside the vehicle, at the edge of the view, where a vehicle drifting along it sees it
+    near_heading_sd_deg: float = 20.0
     progress: bool = True  # progress bar on stderr
     ray: RayConfig | None = None  # render each site as a Ray task there (docs/scale-out.md)
     # domain randomization (Tobin et al. 2017): materials, light, water and camera drawn per
@@ -91,6 +94,9 @@ class DatasetConfig:
         near = self.near_share
         if not (isinstance(near, int | float) and 0.0 <= near <= 1.0):
             raise UivnavError(f"near_share must be in [0, 1], got {near!r}")
+        spread = self.near_heading_sd_deg
+        if not (isinstance(spread, int | float) and 0.0 <= spread <= 90.0):
+            raise UivnavError(f"near_heading_sd_deg must be in [0, 90], got {spread!r}")
         if not 0 <= self.clearance_m < math.inf:
             raise UivnavError(f"clearance_m must be ≥ 0, got {self.clearance_m}")
         if not 0 < self.step_m[0] <= self.step_m[1] < math.inf:
@@ -320,8 +326,8 @@ def _near_obstacle_poses(
 ) -> tuple[list, set[int]]:
     """``poses`` with a ``cfg.near_share`` of them (each frame drawn by its own generator, so
     the others stay as they were) moved to face an obstacle edge from ``NEAR_RANGE_M`` away,
-    heading at it ±20°, at an altitude where the obstacle is in the vehicle's path; and the
-    indices moved. A site without obstacles keeps its poses."""
+    heading at it (σ ``cfg.near_heading_sd_deg``), at an altitude where the obstacle is in the
+    vehicle's path; and the indices moved. A site without obstacles keeps its poses."""
     from dataclasses import replace
 
     from scipy import ndimage
@@ -353,7 +359,8 @@ def _near_obstacle_poses(
             alt = float(rng.uniform(lo, hi))
             z = min(floor + alt, top - 0.2, site.water_depth_m - 0.3)
             z = max(z, floor + 0.3)
-            heading = (bearing + math.pi + rng.normal(0, math.radians(20))) % (2 * math.pi)
+            off = rng.normal(0, math.radians(cfg.near_heading_sd_deg))
+            heading = (bearing + math.pi + off) % (2 * math.pi)
             pitch = math.radians(float(rng.uniform(-cfg.max_pitch_deg, cfg.max_pitch_deg)))
             out[j] = replace(poses[j], x=x, y=y, z=z, heading=heading, pitch=pitch)
             moved.add(j)

@@ -12,6 +12,11 @@
   Outputs are resized back to the frame size.
 - ``Perception.ground_truth()``: the simulator's depth and seg passed through (ablation).
 
+A perception may also hold an *obstacle depth net* (``obstacle_depth``, ours): a depth net
+trained for obstacles within the stopping distance, which only the safety layer reads
+(``predict_obstacle_depth``); the IR and the survey memory keep the depth net the policy was
+trained on, so the policy's input does not change with it.
+
 ``predict(rgb)`` returns ``(depth float32 HxW metres, seg uint8 HxW)`` with seg 1 on the OOI and
 0 elsewhere (the nets do not separate sand from obstacles; the IR needs only the OOI).
 """
@@ -133,6 +138,7 @@ class Perception:
         max_depth_m: float | None = None,
         cmap: str | None = None,
         source: str = "onnx",
+        obstacle_depth: OnnxModel | None = None,
     ) -> None:
         if (depth is None) != (seg is None):
             raise UivnavError("give both a depth and a segmentation model (or neither, for GT)")
@@ -145,6 +151,7 @@ class Perception:
         self.cmap = cmap or smeta.get("cmap") or dmeta.get("cmap") or DEFAULT_CMAP
         self.ooi = smeta.get("ooi")
         self.source = source
+        self.obstacle_depth_model = obstacle_depth
 
     # --- constructors ----------------------------------------------------------------------
     @classmethod
@@ -157,16 +164,23 @@ class Perception:
         seg_spec: SegSpec | None = None,
         max_depth_m: float | None = None,
         cmap: str | None = None,
+        obstacle_depth: str | Path | None = None,
     ) -> Perception:
-        """Models from ``.onnx`` files (ours or a user's) or our ``.pt`` checkpoints."""
+        """Models from ``.onnx`` files (ours or a user's) or our ``.pt`` checkpoints;
+        ``obstacle_depth``: our obstacle depth net, for the safety layer (metres)."""
         models = [
             OnnxModel(_onnx_source(p, role), role, threads, str(p))
             for p, role in ((depth, "depth"), (seg, "seg"))
         ]
         ours = all(m.metadata is not None for m in models)
-        return cls(
-            *models, depth_spec, seg_spec, max_depth_m, cmap, "onnx" if ours else "user-onnx"
-        )
+        obstacle = None
+        if obstacle_depth is not None:
+            source = _onnx_source(obstacle_depth, "depth")
+            obstacle = OnnxModel(source, "depth", threads, str(obstacle_depth))
+            if obstacle.metadata is None:
+                raise UivnavError(f"{obstacle.name}: the obstacle depth net must be one of ours")
+        source = "onnx" if ours else "user-onnx"
+        return cls(*models, depth_spec, seg_spec, max_depth_m, cmap, source, obstacle)
 
     @classmethod
     def random_init(
@@ -217,14 +231,19 @@ class Perception:
         depth, seg = self.predict(rgb, truth)
         return segdepth(depth, seg, self.max_depth_m, self.cmap)
 
-    def _depth(self, rgb: np.ndarray, hw) -> np.ndarray:
-        out = self.depth_model.run(rgb)
+    def predict_obstacle_depth(self, rgb: np.ndarray) -> np.ndarray | None:
+        """Depth (float32 HxW metres) from the obstacle depth net, None without one."""
+        if self.obstacle_depth_model is None:
+            return None
+        rgb = _check_rgb(rgb)
+        return self._depth(rgb, rgb.shape[:2], self.obstacle_depth_model, DepthSpec())
+
+    def _depth(self, rgb: np.ndarray, hw, model=None, spec=None) -> np.ndarray:
+        model, spec = model or self.depth_model, spec or self.depth_spec
+        out = model.run(rgb)
         if out.shape[0] != 1:
-            raise UivnavError(
-                f"{self.depth_model.name}: depth output has {out.shape[0]} channels, expected 1"
-            )
+            raise UivnavError(f"{model.name}: depth output has {out.shape[0]} channels, expected 1")
         d = out[0]
-        spec = self.depth_spec
         if spec.mode == "relative":
             d = d * np.float32(spec.scale)
         elif spec.mode == "inverse":
@@ -250,6 +269,8 @@ class Perception:
         if self.depth_model is not None:
             d["depth_model"] = self.depth_model.name
             d["seg_model"] = self.seg_model.name
+        if self.obstacle_depth_model is not None:
+            d["obstacle_depth_model"] = self.obstacle_depth_model.name
         return d
 
 

@@ -82,6 +82,9 @@ class DaggerConfig:
     controller: str = "gt-ir"  # gt-ir: ground-truth IR (fast); nets: the perception nets (UIVNav)
     depth_model: str | None = None  # with --controller nets (default: the shipped models)
     seg_model: str | None = None  # with --controller nets (default: the shipped models)
+    # the safety layer's depth net with --controller nets and the given nets (none: the shield
+    # reads the IR's depth); the shipped models bring their own
+    obstacle_depth_model: str | None = None
     ooi: str = "oyster"  # OOI kind: oyster | rock
     seed: int = 0  # site, flight and training seed
     train: dict = field(default_factory=dict)  # extra TrainConfig fields (batch_size, lr, ...)
@@ -129,6 +132,8 @@ class DaggerConfig:
             raise UivnavError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if (self.depth_model is None) != (self.seg_model is None):
             raise UivnavError("give both --depth-model and --seg-model (or neither)")
+        if self.obstacle_depth_model is not None and self.depth_model is None:
+            raise UivnavError("--obstacle-depth-model goes with --depth-model and --seg-model")
         if self.policy is not None and Path(self.policy).suffix != ".pt":
             raise UivnavError(f"DAgger fine-tunes a .pt policy checkpoint, got {self.policy!r}")
         fixed = {"dataset", "out", "profile", "init", "resume", "epochs", "command", "progress"}
@@ -163,7 +168,10 @@ class _Flyer:
         self.perception = None
         if cfg.controller == "nets":
             if cfg.depth_model:
-                self.perception = Perception.load(cfg.depth_model, cfg.seg_model, threads=1)
+                self.perception = Perception.load(
+                    cfg.depth_model, cfg.seg_model, threads=1,
+                    obstacle_depth=cfg.obstacle_depth_model,
+                )  # fmt: skip
             else:
                 self.perception = shipped_models(cfg.ooi)[1]
 

@@ -92,12 +92,16 @@ class Navigator:
         """The shipped models, listed in ``<models_dir>/manifest.json``::
 
             {"policy": "policy.onnx",
-             "perception": {"oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx"},
-                            "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx"}}}
+             "perception": {"oyster": {"depth": "depth.onnx", "seg": "seg_oyster.onnx",
+                                       "obstacle_depth": "obstacle_depth.onnx"},
+                            "rock": {"depth": "depth.onnx", "seg": "seg_rock.onnx",
+                                     "obstacle_depth": "obstacle_depth.onnx"}}}
 
-        Paths are relative to ``models_dir``. ``threads``: ONNX Runtime threads per model; the
-        pipeline runs its three models one after another, and one thread each is as fast on 2
-        cores and leaves the other core to the camera and vehicle loop. ``memory``: the survey
+        Paths are relative to ``models_dir``; ``obstacle_depth`` (optional) is the depth net the
+        safety layer reads (without it, the shield reads the IR's depth net). ``threads``: ONNX
+        Runtime threads per model; the pipeline runs its models one after another, and one
+        thread each is as fast on 2 cores and leaves the other core to the camera and vehicle
+        loop. ``memory``: the survey
         memory (what ``uivnav deploy`` and the benchmark's ``uivnav`` fly with).
         """
         policy, perception = shipped_models(ooi, threads, models_dir)
@@ -134,7 +138,9 @@ class Navigator:
         periods = self.memory.periods if self.memory is not None else 0
         self.last_depth = None
         try:
-            action = self._act_ir(self.ir_for(rgb, truth, attitude))
+            ir = self.ir_for(rgb, truth, attitude)
+            self._read_obstacles(rgb)
+            action = self._act_ir(ir)
         except BadFrame as exc:
             action = self._hold(str(exc))
         except Exception as exc:  # never stop a vehicle's loop
@@ -161,6 +167,19 @@ class Navigator:
                 self.memory.advance(attitude)
             self.memory.command(action)
         return action
+
+    def _read_obstacles(self, rgb: np.ndarray) -> None:
+        """Give the shield the obstacle depth net's depth, where the perception has one (the
+        IR's depth stays the policy's); raises :class:`BadFrame`."""
+        read = getattr(self.perception, "predict_obstacle_depth", None)
+        if self.shield is None or read is None:
+            return
+        try:
+            depth = read(rgb)
+        except Exception as exc:
+            raise BadFrame(f"obstacle depth net failed: {exc}") from exc
+        if depth is not None:
+            self.last_depth = depth
 
     def ir_for(self, rgb: np.ndarray, truth=None, attitude: Attitude | None = None) -> np.ndarray:
         """The IR :meth:`act` feeds the policy for this frame; raises :class:`BadFrame`."""
@@ -296,12 +315,18 @@ def shipped_models(
     try:
         entry = manifest["perception"][ooi]
         depth, seg = entry["depth"], entry["seg"]
-    except (KeyError, TypeError) as exc:
+        obstacle = entry.get("obstacle_depth")
+    except (KeyError, TypeError, AttributeError) as exc:
         known = sorted(manifest.get("perception") or {})
         raise UivnavError(
             f"{str(root / MANIFEST)!r} has no entry {exc} for ooi {ooi!r} (it lists {known})"
         ) from exc
-    perception = Perception.load(root / depth, root / seg, threads=threads)
+    if obstacle is not None and not isinstance(obstacle, str):
+        raise UivnavError(f"{str(root / MANIFEST)!r}: obstacle_depth must be a file name")
+    perception = Perception.load(
+        root / depth, root / seg, threads=threads,
+        obstacle_depth=None if obstacle is None else root / obstacle,
+    )  # fmt: skip
     return PolicySession(root / manifest["policy"], threads=threads), perception
 
 

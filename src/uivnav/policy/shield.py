@@ -1,8 +1,9 @@
 """The safety layer between the policy and the vehicle: never drive into what is ahead.
 
 The Navigator consults a :class:`Shield` at the end of every ``act`` (the benchmark, the MAVLink
-loop and the ROS 2 node share it). From the frame's predicted depth (and the forward sonar's
-range, when the vehicle has one) it estimates the *clearance* of the corridor the vehicle will
+loop and the ROS 2 node share it). From the frame's predicted depth (the obstacle depth net's,
+when the models have one: docs/perception/README.md) and the forward sonar's range, when the
+vehicle has one, it estimates the *clearance* of the corridor the vehicle will
 sweep in the next periods: the distance to the nearest obstacle inside a box around the body's
 path, along the bearing the policy commands. Then:
 
