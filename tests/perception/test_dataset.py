@@ -106,7 +106,7 @@ def test_near_share_faces_obstacles_and_keeps_the_other_frames(tmp_path, dataset
         (wide.loc[moved, "heading_deg"] - b.loc[moved, "heading_deg"] + 180) % 360 - 180
     )
     assert (turned > 0).all()
-    for bad in (-1.0, 91.0, math.nan):
+    for bad in (-1.0, 91.0, math.nan, True):
         with pytest.raises(UivnavError, match="near_heading_sd_deg"):
             DatasetConfig(near_heading_sd_deg=bad)
 

@@ -74,7 +74,7 @@ def test_bad_dagger_configs(tmp_path):
         DaggerConfig(dataset=str(tmp_path), obstacle_depth_model="o.onnx")
 
 
-def test_nets_flights_give_the_shield_the_obstacle_depth_net(tmp_path):
+def test_nets_flights_load_the_obstacle_depth_net(tmp_path):
     from uivnav.perception.nets import Checkpoint, build, preset
     from uivnav.perception.onnx_io import export_onnx
     from uivnav.policy.dagger import _Flyer

@@ -207,6 +207,15 @@ def test_the_shield_reads_the_obstacle_depth_net_of_the_manifest(shipped_dir, tm
     np.testing.assert_array_equal(plain.last_ir, both.last_ir)  # the policy's input is the same
     np.testing.assert_array_equal(both.last_depth, both.perception.predict_obstacle_depth(rgb))
     assert not np.array_equal(both.last_depth, plain.last_depth)
+    bad = np.full((H, W), np.nan, np.float32)  # a broken obstacle net: hold, never a blind shield
+    both.perception.predict_obstacle_depth = lambda rgb: bad
+    held = both.bad_frames
+    both.act(rgb)
+    assert both.bad_frames == held + 1 and "obstacle depth net" in both.last_warning
+    unshielded = Navigator.default("oyster", models_dir=root)  # no shield: the net is not run
+    unshielded.perception.predict_obstacle_depth = lambda rgb: bad
+    unshielded.act(rgb)
+    assert unshielded.bad_frames == 0
     manifest["perception"]["oyster"]["obstacle_depth"] = 3
     (root / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(UivnavError, match="obstacle_depth must be a file name"):

@@ -363,11 +363,10 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     perc.update(changed("perception_augment", "perception_depth_loss"))
     drawn = changed("perception_randomize", "perception_altitude_m")
     kept = cfg.perception_from is not None
-    nets = {}
-    if kept:  # the obstacle net enters the stamp only where the folder has one
-        folder = Path(cfg.perception_from)
-        held = [n for n in (*NETS, OBSTACLE_NET) if n in NETS or (folder / n).is_file()]
-        nets = {"nets": {n: sha256(folder / n) for n in held}}
+    nets = {"nets": {n: sha256(Path(cfg.perception_from) / n) for n in NETS}} if kept else {}
+    # a kept folder's obstacle net enters only the stages that use it (DAgger's flights, models)
+    obstacle = _obstacle_net(root, cfg.perception_from) if kept else None
+    flown = {"obstacle_depth": sha256(Path(obstacle))} if obstacle is not None else {}
     stages = [
         Stage("data_oyster", dataset("oyster", p.perception_sites, p.perception_frames,
                                      cfg.seed + 1000, p.perception_tanks,
@@ -400,9 +399,9 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
               "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
-              "memory": True, "shield": True, **lr},
+              "memory": True, "shield": True, **lr, **flown},
               ("bc",) if kept else ("bc", "obstacle_depth")),
-        Stage("models", models, nets, ("dagger",) if kept else
+        Stage("models", models, {**nets, **flown}, ("dagger",) if kept else
               ("depth", "obstacle_depth", "seg_oyster", "seg_rock", "dagger")),
         Stage("benchmark", benchmark, {k: sized[k] for k in ("benchmark_seeds",
               "benchmark_scenarios", "benchmark_budget_m")}, ("models",)),

@@ -95,7 +95,7 @@ class DatasetConfig:
         if not (isinstance(near, int | float) and 0.0 <= near <= 1.0):
             raise UivnavError(f"near_share must be in [0, 1], got {near!r}")
         spread = self.near_heading_sd_deg
-        if not (isinstance(spread, int | float) and 0.0 <= spread <= 90.0):
+        if isinstance(spread, bool) or not (isinstance(spread, int | float) and 0 <= spread <= 90):
             raise UivnavError(f"near_heading_sd_deg must be in [0, 90], got {spread!r}")
         if not 0 <= self.clearance_m < math.inf:
             raise UivnavError(f"clearance_m must be ≥ 0, got {self.clearance_m}")

@@ -101,8 +101,8 @@ class Navigator:
         safety layer reads (without it, the shield reads the IR's depth net). ``threads``: ONNX
         Runtime threads per model; the pipeline runs its models one after another, and one
         thread each is as fast on 2 cores and leaves the other core to the camera and vehicle
-        loop. ``memory``: the survey
-        memory (what ``uivnav deploy`` and the benchmark's ``uivnav`` fly with).
+        loop. ``memory``: the survey memory (what ``uivnav deploy`` and the benchmark's
+        ``uivnav`` fly with).
         """
         policy, perception = shipped_models(ooi, threads, models_dir)
         return cls(perception, policy, mode, smoothing, memory, shield)
@@ -179,7 +179,10 @@ class Navigator:
         except Exception as exc:
             raise BadFrame(f"obstacle depth net failed: {exc}") from exc
         if depth is not None:
-            self.last_depth = depth
+            try:
+                self.last_depth = _checked_depth(depth)
+            except BadFrame as exc:
+                raise BadFrame(f"obstacle depth net: {exc}") from None
 
     def ir_for(self, rgb: np.ndarray, truth=None, attitude: Attitude | None = None) -> np.ndarray:
         """The IR :meth:`act` feeds the policy for this frame; raises :class:`BadFrame`."""
@@ -228,21 +231,12 @@ class Navigator:
             return self._hold(f"unexpected {type(exc).__name__}: {exc}")
 
     def _ir(self, depth, seg, attitude: Attitude | None = None) -> np.ndarray:
-        depth, seg = np.asarray(depth), np.asarray(seg)
-        if depth.ndim != 2 or depth.dtype.kind != "f":
-            raise BadFrame(f"depth must be a float H×W map, got {_describe(depth)}")
+        depth, seg = _checked_depth(depth), np.asarray(seg)
         if seg.shape != depth.shape or seg.dtype.kind not in "ui":
             raise BadFrame(
                 f"seg must be integer class ids of the depth's shape {depth.shape}, "
                 f"got {_describe(seg)}"
             )
-        finite = np.isfinite(depth)
-        if not finite.all():
-            raise BadFrame(f"depth has {int((~finite).sum())} NaN/inf pixels")
-        if depth.min() < 0:
-            raise BadFrame(f"depth has negative values (min {float(depth.min()):.3g} m)")
-        if depth.max() <= 0:
-            raise BadFrame("depth is all zero (all black): no usable depth")
         if seg.min() < 0 or seg.max() > 2:
             raise BadFrame(f"seg has class ids outside 0..2 (max {int(seg.max())})")
         self.last_depth = depth  # at the camera's resolution, for the shield
@@ -316,7 +310,7 @@ def shipped_models(
         entry = manifest["perception"][ooi]
         depth, seg = entry["depth"], entry["seg"]
         obstacle = entry.get("obstacle_depth")
-    except (KeyError, TypeError, AttributeError) as exc:
+    except (KeyError, TypeError) as exc:
         known = sorted(manifest.get("perception") or {})
         raise UivnavError(
             f"{str(root / MANIFEST)!r} has no entry {exc} for ooi {ooi!r} (it lists {known})"
@@ -328,6 +322,21 @@ def shipped_models(
         obstacle_depth=None if obstacle is None else root / obstacle,
     )  # fmt: skip
     return PolicySession(root / manifest["policy"], threads=threads), perception
+
+
+def _checked_depth(depth) -> np.ndarray:
+    """``depth`` as an array, or :class:`BadFrame` when it is not a usable H×W map in metres."""
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.dtype.kind != "f":
+        raise BadFrame(f"depth must be a float H×W map, got {_describe(depth)}")
+    finite = np.isfinite(depth)
+    if not finite.all():
+        raise BadFrame(f"depth has {int((~finite).sum())} NaN/inf pixels")
+    if depth.min() < 0:
+        raise BadFrame(f"depth has negative values (min {float(depth.min()):.3g} m)")
+    if depth.max() <= 0:
+        raise BadFrame("depth is all zero (all black): no usable depth")
+    return depth
 
 
 def _describe(x) -> str:
