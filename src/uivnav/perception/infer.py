@@ -175,12 +175,14 @@ class Perception:
         ours = all(m.metadata is not None for m in models)
         obstacle = None
         if obstacle_depth is not None:
-            source = _onnx_source(obstacle_depth, "depth")
-            obstacle = OnnxModel(source, "depth", threads, str(obstacle_depth))
+            onnx = _onnx_source(obstacle_depth, "depth")
+            obstacle = OnnxModel(onnx, "depth", threads, str(obstacle_depth))
             if obstacle.metadata is None:
                 raise UivnavError(f"{obstacle.name}: the obstacle depth net must be one of ours")
-        source = "onnx" if ours else "user-onnx"
-        return cls(*models, depth_spec, seg_spec, max_depth_m, cmap, source, obstacle)
+        return cls(
+            *models, depth_spec, seg_spec, max_depth_m, cmap,
+            source="onnx" if ours else "user-onnx", obstacle_depth=obstacle,
+        )  # fmt: skip
 
     @classmethod
     def random_init(

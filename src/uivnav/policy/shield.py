@@ -3,9 +3,9 @@
 The Navigator consults a :class:`Shield` at the end of every ``act`` (the benchmark, the MAVLink
 loop and the ROS 2 node share it). From the frame's predicted depth (the obstacle depth net's,
 when the models have one: docs/perception/README.md) and the forward sonar's range, when the
-vehicle has one, it estimates the *clearance* of the corridor the vehicle will
-sweep in the next periods: the distance to the nearest obstacle inside a box around the body's
-path, along the bearing the policy commands. Then:
+vehicle has one, it estimates the *clearance* of the corridor the vehicle will sweep in the
+next periods: the distance to the nearest obstacle inside a box around the body's path, along
+the bearing the policy commands. Then:
 
 * enough clearance for the commanded surge → the policy's action goes through unchanged;
 * enough only at a lower surge → the same turn at that surge (slow down);
