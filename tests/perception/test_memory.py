@@ -90,6 +90,24 @@ def test_the_seen_ir_marks_a_patch_on_the_second_pass_over_it():
     np.testing.assert_array_equal(ir[~seen], fresh[~seen])
 
 
+def test_after_resurvey_after_frames_with_nothing_new_the_ir_shows_imaged_ooi_again():
+    stop = Action(3, 3, surge=0.0)  # hovering over one patch: nothing new after the first look
+    depth, seg = flat_depth(3.0), np.ones((30, 40), np.uint8)
+    seen, nothing_new = {}, {}
+    for after in (0, 3):
+        memory = SurveyMemory(MemoryConfig(recent_periods=5, resurvey_after=after), CAMERA)
+        seen[after], nothing_new[after] = [], []
+        for _ in range(16):
+            seen[after].append(memory.observe(depth, seg, Attitude(0.0)).mean())
+            nothing_new[after].append(memory.nothing_new)
+            memory.command(stop)
+    assert nothing_new[0] == nothing_new[3]  # the search still knows nothing new is in view
+    assert seen[0][-1] > 0.5  # without a second pass the seabed in range stays greyed
+    for plain, second, count in zip(seen[0], seen[3], nothing_new[3], strict=True):
+        assert second == (plain if count <= 3 else 0.0)  # then drawn as OOI again
+    assert max(nothing_new[3]) > 3
+
+
 def test_reset_forgets_everything():
     memory = SurveyMemory(MemoryConfig(recent_periods=1), CAMERA)
     depth, seg = flat_depth(3.0), np.ones((30, 40), np.uint8)
@@ -121,6 +139,7 @@ def test_no_attitude_warns_once_and_falls_back_to_the_commanded_heading(caplog):
         {"recent_periods": 0},
         {"search_patience": -1},
         {"search_patience": True},
+        {"resurvey_after": -1},
         {"home_weight": float("nan")},
         {"turn_cost_m_per_rad": -1.0},
         {"extent_m": 1e9},

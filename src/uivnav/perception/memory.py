@@ -22,6 +22,11 @@ simulator's true pose:
   as *seen* only once it was first imaged at least ``recent_periods`` periods ago: a first pass
   never greys out what lies ahead, and the policy may follow a reef it imaged a little earlier
   (it stays over OOI doing so); a later return to an imaged patch is greyed.
+* **A second pass when nothing new is found.** After more than ``resurvey_after`` frames in a
+  row with no new OOI (0: never) nothing is greyed until new OOI shows: the search still steers
+  toward a frontier whenever it has a clear turn, and when it has none (a frontier behind an
+  obstacle, the whole reef imaged) the policy follows the reef it has imaged instead of
+  wandering over sand it sees as empty.
 
 * **Search by frontier.** When more than ``search_patience`` frames in a row show no new OOI
   (fewer than ``min_new_ooi_px`` pixels each), the policy alone would go on searching on the
@@ -97,6 +102,7 @@ class MemoryConfig:
     extent_m: float = 400.0
     min_new_ooi_px: int = 20
     search_patience: int = 10
+    resurvey_after: int = 20
     search_radius_m: float = 40.0
     turn_cost_m_per_rad: float = 4.0
     home_weight: float = 0.5
@@ -118,7 +124,12 @@ class MemoryConfig:
         )
 
     def __post_init__(self) -> None:
-        for name, lo in (("recent_periods", 1), ("stall_periods", 1), ("search_patience", 0)):
+        for name, lo in (
+            ("recent_periods", 1),
+            ("stall_periods", 1),
+            ("search_patience", 0),
+            ("resurvey_after", 0),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and lo <= value <= 1000):
                 raise UivnavError(f"memory {name} must be an integer in {lo}..1000, got {value!r}")
@@ -451,7 +462,7 @@ class SurveyMemory:
         self, depth: np.ndarray, seg: np.ndarray, attitude: Attitude | None = None
     ) -> np.ndarray:
         """Advance the dead reckoning to this frame, return the mask of OOI pixels already
-        imaged, then add this frame's near seabed points to the memory."""
+        imaged (none on a second pass), then add this frame's near seabed points to the memory."""
         self.advance(attitude)
         col, row, valid, standing, ahead, side = self._cells(np.asarray(depth, np.float32))
         now = self.periods
@@ -475,6 +486,8 @@ class SurveyMemory:
         self._ooi[row[ooi], col[ooi]] = True
         self._obst[row[obstacle], col[obstacle]] = True
         self.frames += 1
+        if self.config.resurvey_after and self.nothing_new > self.config.resurvey_after:
+            return np.zeros_like(seen)
         return seen
 
     def _cells(self, depth: np.ndarray):
