@@ -166,3 +166,21 @@ def test_quick_dr_profile_carries_the_randomization_recipe(tmp_path):
         del PROFILES["_near"]
     assert near["data_oyster"]["perception_near_share"] == 0.25  # the near-frames candidate
     assert near["data_rock"] == quick["data_rock"] and near["depth"] == quick["depth"]
+
+
+def test_new_memory_settings_rerun_dagger_only(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from uivnav.evaluate.reproduce import build_stages
+    from uivnav.perception import memory
+
+    def params():
+        cfg = ReproduceConfig(profile="tiny", out=str(tmp_path))
+        return {s.name: s.params for s in build_stages(cfg)}
+
+    before = params()
+    default = memory.MemoryConfig()
+    monkeypatch.setattr(memory, "MemoryConfig", lambda: replace(default, resurvey_after=0))
+    after = params()
+    assert after["dagger"]["memory"]["resurvey_after"] == 0
+    assert {name for name in before if before[name] != after[name]} == {"dagger"}

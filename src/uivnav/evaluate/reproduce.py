@@ -243,6 +243,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     from uivnav.label.expert import ExpertConfig
     from uivnav.perception.dataset import DatasetConfig, make_dataset, write_ir
     from uivnav.perception.infer import Perception
+    from uivnav.perception.memory import MemoryConfig
     from uivnav.perception.train import TrainConfig as PerceptionTrain
     from uivnav.perception.train import train as train_perception
 
@@ -250,6 +251,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
     net = partial(_net, root, cfg.perception_from)
     policy_tanks, dagger_tanks = (p.policy_tanks, p.dagger_tanks) if cfg.tanks else (0, 0)
     expert = ExpertConfig()  # the labeller; its settings are in the stamp, so new ones relabel
+    memory = MemoryConfig()  # the memory DAgger flies and labels with: the same, for its stamp
     lr = {} if cfg.policy_init is None else {"lr": FINE_TUNE_LR}
     tuned = {} if cfg.policy_init is None else {"init": sha256(Path(cfg.policy_init)), **lr}
     size = {"width": p.width, "height": p.height}
@@ -399,7 +401,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
               "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
-              "memory": True, "shield": True, **lr, **flown},
+              "memory": asdict(memory), "shield": True, **lr, **flown},
               ("bc",) if kept else ("bc", "obstacle_depth")),
         Stage("models", models, {**nets, **flown}, ("dagger",) if kept else
               ("depth", "obstacle_depth", "seg_oyster", "seg_rock", "dagger")),
