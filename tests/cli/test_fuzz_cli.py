@@ -1,6 +1,6 @@
-"""The CLI fuzzed in-process: numeric options with NaN, inf, negative and huge values, broken
-frames.csv rows, garbage checkpoints. Every run ends in a valid result (exit 0) or in exactly
-one ``error:`` line and exit 2, never a traceback."""
+"""The CLI fuzzed in-process: numeric options with NaN, inf, negative and huge values, seeds,
+broken frames.csv rows and whole mutated frames.csv files, garbage checkpoints. Every run ends in
+a valid result (exit 0) or in exactly one ``error:`` line and exit 2, never a traceback."""
 
 import contextlib
 import io
@@ -16,7 +16,8 @@ from hypothesis import HealthCheck, currently_in_test_context, event, given, set
 from hypothesis import strategies as st
 
 from uivnav.cli import main
-from uivnav.io.frames import append_frames
+from uivnav.errors import SEED_MAX, UivnavError
+from uivnav.io.frames import IMAGE_COLUMNS, append_frames, read_frames
 from uivnav.io.labels import append_labels, make_label
 from uivnav.io.layout import write_frame
 
@@ -170,6 +171,52 @@ def test_survey_budget(small_site, tmp_path, value):
            str(tmp_path / "s"), f"--budget-m={value!r}"])  # fmt: skip
 
 
+SEEDS = st.one_of(  # the bounds of numpy's range and past them, mostly refused
+    st.sampled_from([0, SEED_MAX, -1, SEED_MAX + 1, -(2**63)]),
+    st.integers(max_value=-1),
+    st.integers(min_value=SEED_MAX + 1),
+)
+
+
+@fuzz(16)
+@given(command=st.sampled_from(["render", "survey", "sim-vehicle", "dataset"]), seed=SEEDS)
+def test_seeds(small_site, tmp_path, command, seed):
+    """A seed numpy refuses is one line with the range, before anything is written."""
+    import uivnav.deploy.sim_vehicle as sim_vehicle
+
+    out = tmp_path / "o"
+    shutil.rmtree(out, ignore_errors=True)
+    world = ["--world", str(small_site)]
+    args = {
+        "render": ["render", *world, "--frames", "1", "--width", "16", "--height", "12"],
+        "survey": ["survey", *world, "--controller", "bcd", "--budget-m", "2"],
+        "dataset": ["dataset", "--sites", "1", "--frames", "1", "--width", "8", "--height", "8",
+                    "--no-progress"],
+    }.get(command, ["sim-vehicle", "--site", str(small_site)])  # fmt: skip
+    out_args = [] if command == "sim-vehicle" else ["--out", str(out)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sim_vehicle, "serve", lambda cfg: {})  # its config is built, not served
+        line = check([*args, *out_args, f"--seed={seed}"])
+    if 0 <= seed <= SEED_MAX:
+        assert line == "ok"
+    else:
+        assert line == f"error: seed must be an integer in 0..2**128-1, got {seed}"
+        assert not out.exists()
+
+
+@fuzz(12)
+@given(option=st.sampled_from(["--origin-lat-deg", "--origin-lon-deg"]), value=FLOATS)
+def test_sim_vehicle_origin(small_site, option, value):
+    """A GPS origin off the globe (or NaN) is refused before the emulator starts."""
+    import uivnav.deploy.sim_vehicle as sim_vehicle
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sim_vehicle, "serve", lambda cfg: {})
+        line = check(["sim-vehicle", "--site", str(small_site), f"{option}={value!r}"])
+    limit = 90 if option == "--origin-lat-deg" else 180
+    assert (line == "ok") == (abs(value) <= limit), line
+
+
 @fuzz(25)
 @given(port=INTS, prefetch=st.one_of(st.just(8), INTS))
 def test_label_server_options(dataset, port, prefetch):
@@ -238,7 +285,70 @@ def test_broken_frames_csv(dataset, tmp_path, command, column, row, value):
         mp.setattr(server, "serve", lambda cfg: server.create_app(cfg) and None)
         line = check(READERS[command](root, tmp_path))
     if line != "ok" and "frames.csv" in line:
-        assert f"row {row + 1}, column {column}" in line
+        where = re.search(r"\brows? ([\d, and]+), column (\w+)", line)  # "rows 1 and 3, …"
+        assert str(row + 1) in where.group(1).split() and where.group(2) == column, line
+
+
+MUTATIONS = (
+    "drop column", "repeat row", "respell id", "swap columns", "shuffle rows", "cut",
+    "insert line", "header only",
+)  # fmt: skip
+
+
+def _mutated(text: str, mutation: str, column: int, row: int, cut: int, junk: str) -> str:
+    """frames.csv ``text`` (a header, four rows) changed by ``mutation`` at ``column``/``row``."""
+    lines = text.splitlines()
+    cells = [line.split(",") for line in lines]
+    column %= len(cells[0])
+    if mutation == "drop column":
+        cells = [c[:column] + c[column + 1 :] for c in cells]
+    elif mutation == "repeat row":
+        cells.insert(row + 2, list(cells[row + 1]))
+    elif mutation == "respell id":  # "1" → "001": the same images, 000001.png
+        cells[row + 1][0] = f"{int(cells[(row + 1) % 4 + 1][0]):03d}"
+    elif mutation == "swap columns":
+        for c in cells[1:]:
+            c[column], c[-1] = c[-1], c[column]
+    elif mutation == "shuffle rows":
+        cells[1:] = cells[1:][row:] + cells[1:][:row][::-1]
+    elif mutation == "insert line":
+        cells.insert(row + 1, [junk])
+    elif mutation == "header only":
+        cells = cells[:1]
+    out = "\n".join(",".join(c) for c in cells) + "\n"
+    return out[: cut % (len(out) + 1)] if mutation == "cut" else out
+
+
+@fuzz(30)
+@given(
+    command=st.sampled_from(["ir", "perception-eval"]),
+    mutation=st.sampled_from(MUTATIONS),
+    column=st.integers(0, 40),
+    row=st.integers(0, 3),
+    cut=st.integers(0, 10**4),
+    junk=st.text(max_size=20),
+)
+def test_mutated_frames_csv(dataset, tmp_path, command, mutation, column, row, cut, junk):
+    """A whole frames.csv mutated: its reader's one-line error, word for word, or a result with
+    one IR image a row."""
+    root = tmp_path / "m"
+    shutil.rmtree(root, ignore_errors=True)
+    shutil.copytree(dataset, root)
+    text = (root / "frames.csv").read_text()
+    (root / "frames.csv").write_text(_mutated(text, mutation, column, row, cut, junk))
+    try:
+        frames = read_frames(root, integer_ids=True, need=IMAGE_COLUMNS)  # as ir and eval read it
+    except UivnavError as exc:
+        assert check(READERS[command](root, tmp_path)) == f"error: {exc}"
+        header = text.split("\n")[0].split(",")
+        dropped = header[column % len(header)]
+        if mutation == "drop column" and dropped in ("frame_id", *IMAGE_COLUMNS):
+            assert f"has no {dropped} column" in str(exc)
+        if mutation in ("repeat row", "respell id"):
+            assert "column frame_id" in str(exc) and "is listed twice" in str(exc)
+        return
+    if check(READERS[command](root, tmp_path)) == "ok" and command == "ir":
+        assert len(list((root / "ir_fuzz").glob("*.png"))) == len(frames) > 0
 
 
 # --- checkpoints -----------------------------------------------------------------------------

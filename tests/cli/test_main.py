@@ -56,10 +56,12 @@ ESTABLISHED = {
     "deploy": "--source --vehicle --dry-run --mode --record --no-camera-record "
     "--connect-timeout --sonar --rate --timeout --heartbeat-timeout --grace --resize --duration "
     "--max-ticks --navigator --alpha --gain-pitch --gain-yaw --gain-surge --gain-heave "
-    "--surge-command --pwm-min --pwm-max",
+    "--surge-command --pwm-min --pwm-max --signing-key --vehicle-system --law",
+    "log check": "--repair --json",
     "ros2": "--image-topic --rate --timeout --grace --navigator --sonar --gain-yaw --pwm-max",
     "sim-vehicle": "--site --connection --frame-port --time-scale --camera-fps --water --seed "
-    "--duration --trajectory --sonar --alpha --gain-yaw --surge-command --pwm-min --pwm-max",
+    "--duration --trajectory --sonar --alpha --gain-yaw --surge-command --pwm-min --pwm-max "
+    "--signing-key --stream-defaults --prearm-s --frame --position-source",
     "bench render": "--json --frames --warmup --width --height",
     "bench perception": "--depth-model --seg-model --preset --json --frames --warmup --threads "
     "--width --height",

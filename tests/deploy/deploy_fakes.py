@@ -121,6 +121,19 @@ class Events:
         return "\n".join(m for _, _, m in self.events)
 
 
+def ground_station(port: int):
+    """A plain pymavlink ground station (system 255) on the port the emulator sends to,
+    aimed at the vehicle once its heartbeat came."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=255, source_component=190
+    )
+    assert conn.wait_heartbeat(timeout=3.0) is not None
+    conn.target_system, conn.target_component = 1, 1
+    return conn
+
+
 @contextlib.contextmanager
 def loopback_sim(site, gcs_port: int, **options):
     """A running sim-vehicle with camera ``CAM`` served on a free port, sending MAVLink to

@@ -43,7 +43,10 @@ def test_deploy_unreachable_vehicle_is_a_clear_error(tmp_path, capsys):
     argv = ["deploy", "--source", f"folder:{folder}", "--navigator", "hold"]
     argv += ["--vehicle", f"mavlink:udpin:127.0.0.1:{port}", "--connect-timeout", "0.5"]
     assert main(argv) == 2
-    assert "error: no vehicle heartbeat on 'udpin:127.0.0.1:" in capsys.readouterr().err
+    assert (
+        "error: no vehicle heartbeat (ArduSub, system 1) on 'udpin:127.0.0.1:"
+        in capsys.readouterr().err
+    )
 
 
 def test_deploy_dead_camera_url_is_a_clear_error(capsys):

@@ -1,3 +1,4 @@
+import math
 import os
 import re
 import select
@@ -79,20 +80,28 @@ def test_driver_against_the_emulator(sim):
         assert sim.custom_mode == 2
         veh.arm()
         assert sim.armed and veh.status().armed
-        pwm = veh.send_action(Action(6, 0), PwmConfig())
-        assert pwm == action_to_pwm(Action(6, 0), PwmConfig())
+        time.sleep(0.3)  # an ATTITUDE to close the heading on
+        h0 = sim.pose.heading
+        pwm = veh.send_action(Action(6, 0), PwmConfig(), 2.0)  # 15° left, 15° up
+        # ArduSub's terms: yaw a rate to the left, the standard frame's pitch as a climb
+        assert pwm.yaw < 1500 and pwm.pitch == 1500 and pwm.heave > 1500
+        assert pwm.surge == action_to_pwm(Action(6, 0), PwmConfig()).surge
         deadline = time.monotonic() + 2.0
-        while sim.channels[3] != pwm.yaw and time.monotonic() < deadline:
+        while sim.channels[2] != pwm.heave and time.monotonic() < deadline:
             time.sleep(0.02)
-        assert sim.channels[:6] == [pwm.pitch, 1500, pwm.heave, pwm.yaw, pwm.surge, 1500]
+        assert sim.channels[:6][1:3] == [1500, pwm.heave] and sim.channels[4] == pwm.surge
         time.sleep(0.3)
         st = veh.status()
-        assert st.attitude is not None and st.position is not None
+        assert st.attitude is not None
+        assert st.position is None  # a BlueROV2 without GPS or DVL reports none
         with pytest.raises(UivnavError, match="unknown flight mode 'WARP'"):
             veh.set_mode("WARP")
-        h0 = sim.pose.heading
-        time.sleep(0.4)
-        assert sim.pose.heading > h0  # class 6 turns left = counter-clockwise
+        # class 6 turns left (counter-clockwise) by its 15°, closed on ATTITUDE
+        turned = lambda: math.degrees(math.remainder(sim.pose.heading - h0, 2 * math.pi))  # noqa: E731
+        deadline = time.monotonic() + 3.0
+        while abs(turned() - 15.0) > 2.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert turned() == pytest.approx(15.0, abs=2.0)
     # leaving the context: neutral, disarmed, override released
     deadline = time.monotonic() + 2.0
     while sim.armed and time.monotonic() < deadline:

@@ -91,6 +91,7 @@ def sim(half_ooi_site, udp_port):
         connection=f"udpout:127.0.0.1:{udp_port}",
         frame_port=0,
         camera=CameraConfig(width=32, height=24),
+        stream_defaults=True,  # MAVProxy asks for streams only every 15 s
     )
     with SimVehicle(half_ooi_site, cfg) as s:
         s.gcs_port = udp_port

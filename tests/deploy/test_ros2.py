@@ -63,3 +63,35 @@ def test_node_takes_frames_and_publishes_actions_ir_status():
     assert got["ir"] and got["ir"][0].encoding == "rgb8" and got["ir"][0].width == 32
     states = [json.loads(s.data) for s in got["status"]]
     assert any(s.get("state") == "running" for s in states)
+
+
+def test_image_source_is_pinned_to_the_first_publisher():
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Image
+
+    from uivnav.deploy.ros2_msgs import rgb_to_image
+    from uivnav.deploy.sources import RosImageSource
+
+    with ros2_tester("camera_test") as (node, ctx):
+        source = RosImageSource("/pinned/image", node=node)
+        source.open()
+        camera = node.create_publisher(Image, "/pinned/image", 1)
+        stranger = node.create_publisher(Image, "/pinned/image", 1)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ours = rgb_to_image(np.full((2, 3, 3), 10, np.uint8))
+        theirs = rgb_to_image(np.full((2, 3, 3), 200, np.uint8))
+        deadline = time.monotonic() + 10.0
+        while source.read() is None and time.monotonic() < deadline:
+            camera.publish(ours)
+            ex.spin_once(timeout_sec=0.05)
+        assert source.read() is not None and source.warnings == ()
+        while source.foreign_frames < 3 and time.monotonic() < deadline:
+            stranger.publish(theirs)
+            ex.spin_once(timeout_sec=0.05)
+        assert source.foreign_frames >= 3
+        assert int(source.read()[1][0, 0, 0]) == 10  # the stranger's frames never showed
+        assert source.warnings and "pinned to its first publisher" in source.warnings[0]
+        source.close()

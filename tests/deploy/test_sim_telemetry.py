@@ -6,10 +6,11 @@ import threading
 import time
 
 import pytest
-from deploy_fakes import CAM, Events, loopback_sim
+from deploy_fakes import CAM, Events, ground_station, loopback_sim
 
 from uivnav.deploy.loop import DeployLoop, HoldNavigator, LoopConfig
 from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
+from uivnav.deploy.pwm import PwmCommand
 from uivnav.deploy.sim_vehicle import (
     SimVehicle,
     SimVehicleConfig,
@@ -23,20 +24,21 @@ from uivnav.errors import UivnavError
 
 @pytest.fixture
 def sim(half_ooi_site, udp_port):
-    with loopback_sim(half_ooi_site, udp_port, time_scale=5.0, pilot_timeout_s=0.5) as s:
+    # ArduSub's post-2024 defaults: telemetry streams from boot without being asked
+    with loopback_sim(
+        half_ooi_site,
+        udp_port,
+        time_scale=5.0,
+        pilot_timeout_s=0.5,
+        stream_defaults=True,
+        position_source=True,  # a GPS or DVL: positions are streamed
+    ) as s:
         yield s
 
 
 @pytest.fixture
 def gcs(sim):
-    """A plain pymavlink ground station (system 255) on the port the emulator sends to."""
-    from pymavlink import mavutil
-
-    conn = mavutil.mavlink_connection(
-        f"udpin:127.0.0.1:{sim.gcs_port}", source_system=255, source_component=190
-    )
-    assert conn.wait_heartbeat(timeout=3.0) is not None
-    conn.target_system, conn.target_component = 1, 1
+    conn = ground_station(sim.gcs_port)
     yield conn
     conn.close()
 
@@ -149,7 +151,7 @@ def test_battery_drains_under_thrust(half_ooi_site):
 
 def test_answers_parameter_requests(sim, gcs):
     params = sim.parameters()
-    assert 15 <= len(params) <= 30
+    assert 25 <= len(params) <= 45
     gcs.mav.param_request_list_send(1, 1)
     msgs = collect(gcs, 3.0, until=lambda m: len(m["PARAM_VALUE"]) >= len(params))
     values = msgs["PARAM_VALUE"]
@@ -158,6 +160,8 @@ def test_answers_parameter_requests(sim, gcs):
     got = {v.param_id: v.param_value for v in values}
     assert got["SYSID_MYGCS"] == 255 and got["FS_PILOT_TIMEOUT"] == pytest.approx(0.5)
     assert got["RCMAP_YAW"] == 4 and got["RCMAP_FORWARD"] == 5 and got["SR0_EXTRA1"] == 10
+    assert got["FRAME_CONFIG"] == 1 and got["FS_PILOT_INPUT"] == 2  # ArduSub's defaults
+    assert got["ACRO_YAW_P"] == pytest.approx(3.375) and got["RC_OVERRIDE_TIME"] == 3
     assert any("sim-vehicle" in t.text for t in msgs["STATUSTEXT"])
 
     gcs.mav.param_request_read_send(1, 1, b"BATT_CAPACITY", -1)
@@ -169,14 +173,37 @@ def test_answers_parameter_requests(sim, gcs):
     assert (first.param_id, first.param_index) == ("SYSID_THISMAV", 0)
 
 
-def test_lost_manual_control_is_announced_once(sim, gcs):
+def test_lost_manual_control_disarms_as_ardusub_does(sim, gcs):
     gcs.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # arm, then send no input
     msgs = collect(gcs, 3.0, until=lambda m: any("Lost manual" in t.text for t in m["STATUSTEXT"]))
     texts = [t.text for t in msgs["STATUSTEXT"]]
     assert "Arming motors" in texts and texts.count("Lost manual control") == 1
     msgs = collect(gcs, 1.2)
     assert "Lost manual control" not in [t.text for t in msgs["STATUSTEXT"]]  # once per loss
-    assert msgs["HEARTBEAT"][-1].system_status == 5  # MAV_STATE_CRITICAL
+    assert not sim.armed and sim.failsafe == "pilot input"  # FS_PILOT_INPUT 2: disarm
+    assert not msgs["HEARTBEAT"][-1].base_mode & 128
+
+
+def test_pilot_failsafe_warn_keeps_the_vehicle_armed(half_ooi_site, udp_port):
+    with loopback_sim(half_ooi_site, udp_port, pilot_timeout_s=0.3, pilot_failsafe="warn") as sim:
+        sim._set_armed(True)
+        deadline = time.monotonic() + 3.0
+        while not sim.pilot_lost and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert sim.pilot_lost and sim.armed and sim.channels == [1500] * 8
+
+
+def test_gcs_failsafe_disarms_when_the_ground_station_falls_silent(half_ooi_site, udp_port):
+    with loopback_sim(half_ooi_site, udp_port, gcs_timeout_s=0.5) as sim:
+        veh = MavlinkVehicle(MavlinkConfig(f"udpin:127.0.0.1:{udp_port}", connect_timeout_s=3.0))
+        with veh:
+            veh.arm()
+            veh.send_pwm(PwmCommand(surge=1600))
+            veh._stop.set()  # our I/O thread dies as a killed deploy would: no heartbeat
+            deadline = time.monotonic() + 3.0
+            while sim.armed and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert not sim.armed and sim.failsafe == "GCS"
 
 
 def test_scheduler_rejects_bad_rates_and_skips_zero():
@@ -227,6 +254,7 @@ def test_deploy_fails_safe_when_another_ground_station_overrides(sim):
         other.close()
     assert summary.ticks >= 3
     what = "another ground station is overriding RC: RC channel 4 (yaw) reads 1700 µs, we send"
-    assert summary.reason.startswith(f"failsafe: {what} 1500 µs"), events.text()
+    assert summary.reason.startswith(f"failsafe: {what} 1"), events.text()
+    assert "ignoring MAVLink" not in events.text()  # the vehicle's own packets are never foreign
     assert f"failsafe: {what}" in events.text() and "disarming" in events.text()
     assert not sim.armed

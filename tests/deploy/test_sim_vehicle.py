@@ -14,6 +14,7 @@ from uivnav.deploy.loop import DeployLoop, LoopConfig
 from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
 from uivnav.deploy.sim_vehicle import SimVehicle, SimVehicleConfig, ned_yaw
 from uivnav.deploy.sources import SimFrameSource
+from uivnav.errors import UivnavError
 from uivnav.sim.metrics import MetricsAccumulator
 from uivnav.sim.vehicle import VehicleConfig, start_pose, step
 
@@ -74,9 +75,9 @@ def test_ned_yaw_convention():
     assert ned_yaw(math.pi / 2) == pytest.approx(0.0)  # north
 
 
-def test_pilot_input_timeout_goes_neutral(half_ooi_site, udp_port):
+def test_an_override_lapses_after_rc_override_time(half_ooi_site, udp_port):
     cfg = SimVehicleConfig(
-        connection=f"udpout:127.0.0.1:{udp_port}", frame_port=0, camera=CAM, pilot_timeout_s=0.3
+        connection=f"udpout:127.0.0.1:{udp_port}", frame_port=0, camera=CAM, override_time_s=0.3
     )
     sim = SimVehicle(half_ooi_site, cfg)
     sim.channels[4] = 1600
@@ -152,3 +153,23 @@ def test_lost_mavlink_link_fails_safe(sim):
     t_seen = next(t for t, _, m in events.events if "heartbeat lost" in m)
     t_neutral = next(t for t, p in loop.sent if p.is_neutral and t >= t_seen - 0.05)
     assert t_neutral - t_seen < 0.1
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        (
+            "origin_lat_deg",
+            1000.0,
+            r"origin_lat_deg must be a number in \[-90, 90\] degrees, got 1000",
+        ),
+        ("origin_lat_deg", math.nan, r"origin_lat_deg .* got nan"),
+        ("origin_lon_deg", -180.5, r"origin_lon_deg must be a number in \[-180, 180\] degrees"),
+        ("origin_lon_deg", True, r"origin_lon_deg .* got True"),
+        ("seed", -1, r"seed must be an integer in 0\.\.2\*\*128-1, got -1"),
+    ],
+)
+def test_bad_origin_or_seed_is_refused_before_it_starts(field, value, message):
+    with pytest.raises(UivnavError, match=message):
+        SimVehicleConfig(**{field: value})
+    SimVehicleConfig(origin_lat_deg=-90, origin_lon_deg=180.0, seed=2**128 - 1)  # the bounds

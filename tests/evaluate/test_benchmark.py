@@ -122,6 +122,37 @@ def test_rerun_replaces_a_previous_result(world, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["again"]
 
 
+def test_the_next_run_removes_what_killed_runs_left(world, tmp_path, capsys):
+    """A temporary folder whose owner (this host, a process gone) was killed is removed and
+    named in one line; a live run's, another host's and other kinds' stay."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    host = socket.gethostname()
+    owners = {
+        ".o.tmp-killed": f"{host} {gone.stdout.strip()}",
+        ".o.tmp-live": f"{host} {os.getpid()}",
+        ".o.tmp-away": f"not-{host} {gone.stdout.strip()}",
+        ".o.tmp-other": None,
+        ".p.tmp-killed": f"{host} {gone.stdout.strip()}",
+    }
+    for name, owner in owners.items():
+        (tmp_path / name).mkdir()
+        if owner:
+            (tmp_path / name / bench.OWNER_FILE).write_text(owner)
+    run_benchmark(BenchmarkConfig(worlds=[world], methods=["bb"], seeds=1, budget_m=5.0,
+                                  out=str(tmp_path / "o"), workers=1, progress=False))  # fmt: skip
+    said = f"removed 1 folder(s) that killed benchmark runs left beside {tmp_path / 'o'}: "
+    assert said + ".o.tmp-killed\n" in capsys.readouterr().err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == [".o.tmp-away", ".o.tmp-live", ".o.tmp-other", ".p.tmp-killed", "o"]
+    assert not (tmp_path / "o" / bench.OWNER_FILE).exists()
+
+
 def test_failure_midway_leaves_nothing(world, tmp_path, monkeypatch):
     def boom(task):
         raise RuntimeError("worker died")

@@ -1,4 +1,5 @@
-"""frames.csv: errors naming file, row and column; crash-safe appends; fuzzed tables."""
+"""frames.csv: errors naming file, row and column; missing columns and repeated frames refused;
+crash-safe appends; fuzzed tables."""
 
 import math
 
@@ -9,7 +10,13 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from uivnav.errors import UivnavError
-from uivnav.io.frames import COLUMNS, append_frames, next_frame_id, read_frames
+from uivnav.io.frames import (
+    COLUMNS,
+    IMAGE_COLUMNS,
+    append_frames,
+    next_frame_id,
+    read_frames,
+)
 from uivnav.io.labels import append_labels, make_label
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -42,6 +49,42 @@ def test_bad_tables_name_file_row_and_column(tmp_path, text, integer_ids, messag
     with pytest.raises(UivnavError, match=message) as info:
         read_frames(root, integer_ids=integer_ids)
     assert "\n" not in str(info.value) and "frames.csv" in str(info.value)
+
+
+def test_missing_columns_are_named_in_one_line(tmp_path):
+    root = _table(tmp_path / "d", "frame_id,world\n0,w0\n")
+    with pytest.raises(UivnavError, match=r"frames\.csv has no width, height columns$"):
+        read_frames(root, need=IMAGE_COLUMNS)
+    with pytest.raises(UivnavError, match="has no frame_id, ooi columns"):
+        read_frames(_table(tmp_path / "e", "world\nw0\n"), need=("ooi",))
+    assert read_frames(root, need=("world",))["world"].tolist() == ["w0"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("frame_id\n1\n2\n2\n1\n", r"rows 2 and 3, column frame_id: frame '2' is listed twice;"),
+        ("frame_id\na\nb\na\na\n", r"rows 1, 3 and 4, column frame_id: frame 'a' is listed 3 t"),
+        ("frame_id\n7\n007\n", r"rows 1 and 2, .* frame '7' is listed twice \(as '7', '007'\)"),
+    ],
+)
+def test_a_frame_listed_twice_is_refused(tmp_path, text, message):
+    """``7`` and ``007`` name the same images (000007.png): one frame."""
+    with pytest.raises(UivnavError, match=message):
+        read_frames(_table(tmp_path / "d", text))
+
+
+def test_appends_never_list_a_frame_twice(tmp_path):
+    full = {"frame_id": 1, "site_index": 0, "site_seed": 1, "seed": 2, "width": 8, "height": 8}
+    append_frames(tmp_path, [full, {**full, "frame_id": 2}])
+    before = (tmp_path / "frames.csv").read_bytes()
+    with pytest.raises(UivnavError, match=r"cannot append frame '02' .*: row 2 lists it already"):
+        append_frames(tmp_path, [{**full, "frame_id": 3}, {**full, "frame_id": "02"}])
+    with pytest.raises(UivnavError, match=r"cannot append .* rows 1 and 2, column frame_id"):
+        append_frames(tmp_path, [{**full, "frame_id": 5}, {**full, "frame_id": 5}])
+    assert (tmp_path / "frames.csv").read_bytes() == before  # nothing of either batch
+    append_frames(tmp_path, [{**full, "frame_id": 3}])
+    assert read_frames(tmp_path, integer_ids=True)["frame_id"].tolist() == [1, 2, 3]
 
 
 def test_types_torn_line_and_missing_folder(tmp_path):
@@ -105,16 +148,18 @@ CELLS = {
     n=st.integers(0, 5),
     torn=st.text(",0123456789abc", max_size=8),
     integer_ids=st.booleans(),
+    need=st.lists(st.sampled_from(["world", "width", "height"]), max_size=2),
 )
 def test_fuzzed_tables_read_or_fail_in_one_line(
-    tmp_path_factory, columns, data, n, torn, integer_ids
+    tmp_path_factory, columns, data, n, torn, integer_ids, need
 ):
-    """Any table: a validated DataFrame, or a one-line error naming file, row and column."""
+    """Any table: a validated DataFrame (each frame once, every column asked for), or a
+    one-line error naming file, row and column."""
     rows = [[data.draw(CELLS[c]) for c in columns] for _ in range(n)]
     text = "\n".join([",".join(columns)] + [",".join(r) for r in rows]) + "\n" + torn
     root = _table(tmp_path_factory.mktemp("f") / "d", text)
     try:
-        df = read_frames(root, integer_ids=integer_ids)
+        df = read_frames(root, integer_ids=integer_ids, need=need)
     except UivnavError as exc:
         msg = str(exc)
         assert "\n" not in msg and "frames.csv" in msg
@@ -123,10 +168,12 @@ def test_fuzzed_tables_read_or_fail_in_one_line(
         event("one-line error")
         return
     event("valid result")
-    assert len(df) <= n
+    assert len(df) <= n and set(need) <= set(df.columns)
     if len(df):
         assert "frame_id" in df.columns
         ids = df["frame_id"].tolist()
+        keys = [int(v) if str(v).isdigit() else v for v in ids]
+        assert len(set(keys)) == len(keys)
         assert (
             all(isinstance(v, int) for v in ids) if integer_ids else all("/" not in v for v in ids)
         )
@@ -147,7 +194,6 @@ def test_fuzzed_bytes_read_or_fail_in_one_line(tmp_path_factory, raw):
 
 ROW = st.fixed_dictionaries(
     {
-        "frame_id": st.integers(0, 10**9),
         "world": st.text("abcxyz_0123456789", min_size=1, max_size=8),
         "site_index": st.integers(-1, 100),
         "site_seed": st.integers(0, 2**31),
@@ -160,9 +206,14 @@ ROW = st.fixed_dictionaries(
 
 
 @settings(FUZZ, max_examples=40)  # every append is fsync'd: slow disks make it costly
-@given(batches=st.lists(st.lists(ROW, max_size=4), max_size=3), torn=st.binary(max_size=5))
-def test_appended_rows_read_back(tmp_path_factory, batches, torn):
+@given(
+    batches=st.lists(st.lists(ROW, max_size=4), max_size=3),
+    ids=st.lists(st.integers(0, 10**9), min_size=12, max_size=12, unique=True),
+    torn=st.binary(max_size=5),
+)
+def test_appended_rows_read_back(tmp_path_factory, batches, ids, torn):
     root = tmp_path_factory.mktemp("a")
+    batches = [[{**r, "frame_id": ids.pop()} for r in b] for b in batches]
     for i, batch in enumerate(batches):
         append_frames(root, batch)
         if i == 0 and batch and torn and b"\n" not in torn:

@@ -10,6 +10,7 @@ from PIL import Image
 
 from uivnav.cli import main
 from uivnav.errors import UivnavError
+from uivnav.io.layout import write_ir_stamp
 from uivnav.label.labels import LABELS_FILE, LabelStore, read_labels
 from uivnav.label.server import LabelServerConfig, bind, create_app
 from uivnav.perception.ir import segdepth
@@ -51,6 +52,7 @@ def test_ir_is_computed_from_depth_and_seg_or_read_from_ir(dataset, tmp_path, ma
     rgb = _png(c.get("/api/frames/1/rgb.png").content)
     np.testing.assert_array_equal(rgb, np.asarray(Image.open(dataset / "rgb" / "s0_f001.png")))
     ds2 = make_dataset(tmp_path / "with_ir", n=2, with_ir=True, int_ids=True)
+    write_ir_stamp(ds2 / "ir", ["0", "1"], {"source": "test"})  # as `uivnav ir` ends
     c2 = _client(ds2)
     assert c2.get("/api/state").json()["frame_ids"] == ["0", "1"]
     ir2 = _png(c2.get("/api/frames/1/ir.png").content)

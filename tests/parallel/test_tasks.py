@@ -132,7 +132,7 @@ def test_dataset_on_ray_is_byte_identical(tmp_path, local_ray):
     make_dataset(DatasetConfig(out=str(tmp_path / "local"), progress=False, **common))
     make_dataset(DatasetConfig(out=str(tmp_path / "ray"), ray=local_ray, progress=False, **common))
     files = sorted(p.relative_to(tmp_path / "local") for p in (tmp_path / "local").rglob("*.*"))
-    assert len(files) == 1 + 3 * 9  # frames.csv, and rgb, depth, seg of 9 frames
+    assert len(files) == 2 + 3 * 9  # frames.csv, dataset.json, and rgb, depth, seg of 9 frames
     for f in files:
         assert (tmp_path / "local" / f).read_bytes() == (tmp_path / "ray" / f).read_bytes(), f
 

@@ -1,4 +1,5 @@
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -122,6 +123,49 @@ def test_resume_refuses_another_run(tmp_path, tiny_dataset, dataset_config):
         make_dataset(dataset_config(root, ooi="rock"))
     make_dataset(dataset_config(root))  # same options: nothing left to do
     assert len(pd.read_csv(root / "frames.csv")) == 9
+
+
+def test_a_rerun_extends_and_refuses_fewer_or_other_settings(tmp_path, tiny_dataset, capsys):
+    """More sites or frames extend the folder; fewer, or other settings, are one line and
+    leave it as it was; `uivnav dataset` says when nothing was left to render."""
+    import shutil
+
+    from uivnav.cli import main
+
+    root = tmp_path / "d"
+    shutil.copytree(tiny_dataset, root)
+    before = (root / "frames.csv").read_bytes()
+
+    def run(**changes: str) -> int:  # the tiny dataset's options, with ``changes``
+        opts = {"seed": "1", "sites": "3", "frames": "3", "width": "32", "height": "24",
+                "site_size": "12,9", **changes}  # fmt: skip
+        argv = [x for k, v in opts.items() for x in (f"--{k.replace('_', '-')}", v)]
+        return main(["dataset", "--out", str(root), "--no-progress", *argv])
+
+    for changes, message in [
+        ({"frames": "2"}, r"already holds more frames a site \(3\) than"),
+        ({"sites": "2"}, r"already holds more sites than .*: nothing written"),
+        ({"site_size": "12,10"}, r"site_size_m \[12.0, 9.0\] there, \[12.0, 10.0\] here"),
+        ({"clearance_m": "2"}, r"another run: clearance_m 1.0 there, 2.0 here"),
+    ]:
+        assert run(**changes) == 2
+        assert re.search(message, capsys.readouterr().err)
+    assert (root / "frames.csv").read_bytes() == before
+    assert run() == 0
+    assert capsys.readouterr().out == f"{root} already holds these 9 frames: nothing rendered\n"
+    assert run(sites="4") == 0
+    assert capsys.readouterr().out == f"wrote {root} (3 frames rendered, 12 in all)\n"
+    (root / "dataset.json").unlink()  # a folder of an older run: its rows are still checked
+    assert run(sites="4", seed="2") == 2
+    assert "another run" in capsys.readouterr().err and not (root / "dataset.json").exists()
+
+
+def test_a_randomized_dataset_keeps_its_frames_a_site(tmp_path, dataset_config):
+    """A randomized site's pillars are placed along all its frames: more frames would move them."""
+    cfg = dataset_config(tmp_path / "r", sites=1, frames=1, randomize=True, randomize_share=1.0)
+    make_dataset(cfg)
+    with pytest.raises(UivnavError, match="another run: frames 1 there, 2 here"):
+        make_dataset(replace(cfg, frames=2))
 
 
 def test_bad_images_named(tmp_path, tiny_dataset):

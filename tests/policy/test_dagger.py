@@ -135,6 +135,7 @@ def test_collected_frames_carry_seen_pixels_on_the_second_pass_and_train_as_flow
     import numpy as np
 
     from uivnav.io.frames import read_frames
+    from uivnav.io.layout import frame_file_name
     from uivnav.policy.dagger import append_run
     from uivnav.policy.data import frame_ir
     from uivnav.policy.model import IRSpec
@@ -158,6 +159,15 @@ def test_collected_frames_carry_seen_pixels_on_the_second_pass_and_train_as_flow
         np.testing.assert_array_equal(frame_ir(tmp_path, ids[j], spec), labelling.irs[j])
     labels = label_table(tmp_path)
     assert list(labels["yaw_class"]) == [a.yaw_class for a in labelling.labels]
+    # stamped as the as-flown IR of these frames: the labelling GUI takes the folder
+    from uivnav.io.layout import ir_folder_problem
+
+    assert ir_folder_problem(tmp_path / "ir", ids) is None
+    append_run(tmp_path, run, site, 0, water, camera, vehicle, labelling.labels, labelling.irs)
+    ids = list(read_frames(tmp_path)["frame_id"].astype(str))
+    assert ir_folder_problem(tmp_path / "ir", ids) is None  # a second run adds to it
+    (tmp_path / "ir" / frame_file_name(ids[-1])).unlink()
+    assert "lacks" in ir_folder_problem(tmp_path / "ir", ids)
 
 
 def test_the_training_ir_without_a_memory_is_the_navigators(tmp_path):

@@ -78,3 +78,15 @@ def test_deploys_navigator_takes_the_safety_layers_depth_factor():
     assert make_navigator("default").shield.config.depth_factor == ShieldConfig().depth_factor
     shield = make_navigator("default", LoopConfig(depth_factor=1.6)).shield
     assert shield.config.depth_factor == 1.6
+
+
+@pytest.mark.parametrize("rate_hz", [0.5, 1.0, 2.5])
+def test_deploys_shield_and_memory_step_as_the_vehicle_does_at_any_rate(rate_hz):
+    from uivnav.deploy.loop import LoopConfig, make_navigator
+
+    nav = make_navigator("default", LoopConfig(rate_hz=rate_hz))
+    period = 1.0 / rate_hz
+    assert nav.shield.vehicle.period_s == pytest.approx(period)
+    assert nav.memory.config.period_s == pytest.approx(period)
+    step = nav.shield.vehicle.speed_mps * nav.shield.vehicle.period_s
+    assert step == pytest.approx(nav.memory.config.step_m)  # one dead-reckoned step a tick

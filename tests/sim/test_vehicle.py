@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from uivnav.actions import Action
+from uivnav.errors import UivnavError
 from uivnav.sim.vehicle import Pose, VehicleConfig, altitude, start_pose, step
 
 CFG = VehicleConfig()
@@ -93,3 +94,22 @@ def test_bad_drift_is_refused(bad):
 
     with pytest.raises(UivnavError, match="must be a number"):
         DriftConfig(**bad)
+
+
+def test_the_standard_frame_climbs_level_the_heavy_frame_pitches(half_ooi_site):
+    """Two periods of 5° up each: the same path for both frames, but only the Heavy one's body
+    (and camera) pitches; the standard frame's classes steer its path's angle."""
+    poses = {}
+    for frame in ("heavy", "standard"):
+        cfg = VehicleConfig(frame=frame)
+        pose = start_pose(half_ooi_site)
+        for _ in range(2):
+            pose = step(half_ooi_site, pose, Action(3, 2), cfg).pose
+        poses[frame] = pose
+    heavy, standard = poses["heavy"], poses["standard"]
+    assert heavy.pitch == pytest.approx(math.radians(10.0)) and heavy.path_pitch is None
+    assert standard.pitch == 0.0 and standard.path_pitch == pytest.approx(math.radians(10.0))
+    assert standard.steered_pitch == heavy.steered_pitch
+    assert (standard.x, standard.y, standard.z) == pytest.approx((heavy.x, heavy.y, heavy.z))
+    with pytest.raises(UivnavError, match="frame must be one of"):
+        VehicleConfig(frame="vectored")

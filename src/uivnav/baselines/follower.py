@@ -216,4 +216,4 @@ class WaypointFollower:
         error = self.altitude_m - (pose.z - ground)
         limit = math.radians(min(self.config.max_survey_pitch_deg, self.vehicle.max_pitch_deg))
         want = float(np.clip(math.atan2(error, self.config.altitude_horizon_m), -limit, limit))
-        return self.vehicle.actions.pitch_class_for(want - pose.pitch)
+        return self.vehicle.actions.pitch_class_for(want - pose.steered_pitch)

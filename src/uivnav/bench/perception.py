@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uivnav.bench.timing import time_calls
-from uivnav.errors import UivnavError
+from uivnav.errors import TORCH_SEED_MAX, UivnavError, require_seed
 from uivnav.perception.infer import Perception
 from uivnav.perception.ir import segdepth
 
@@ -33,6 +33,7 @@ class PerceptionBench:
     torch_baseline: bool = True  # also time eager torch (our nets only, when torch is installed)
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=TORCH_SEED_MAX)
         if (self.depth_model is None) != (self.seg_model is None):
             raise UivnavError("give both --depth-model and --seg-model, or neither")
         if self.frames < 5 or self.warmup < 0:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from uivnav.bench.timing import time_calls
-from uivnav.errors import UivnavError
+from uivnav.errors import TORCH_SEED_MAX, UivnavError, require_seed
 from uivnav.perception.infer import Perception
 from uivnav.policy.meta import BACKBONES, DEFAULT_BACKBONE
 from uivnav.policy.navigator import MANIFEST, MODELS_DIR, Navigator
@@ -47,6 +47,7 @@ class PipelineBench:
     progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=TORCH_SEED_MAX)
         bad = [b for b in self.backbones if b not in ("default", *BACKBONES)]
         if bad or not self.backbones:
             raise UivnavError(f"unknown backbone(s) {bad}; choose from {('default', *BACKBONES)}")

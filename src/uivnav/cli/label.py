@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated
 
 from uivnav.cli.options import Command, Opt, csv_or_none, write_json
 
@@ -12,6 +12,14 @@ if TYPE_CHECKING:  # imported by _label_config(): the server is slow to import
     from uivnav.label.server import LabelServerConfig
 
 DATASET_DIR = Opt(positional=True, metavar="DATASET_DIR")
+
+
+def _repeatable(metavar: str):
+    """A ``tuple[str, ...]`` option given once per value (``--allow-host a --allow-host b``)."""
+    import tyro
+
+    hint = tyro.conf.arg(metavar=metavar, help_behavior_hint="(default: none; repeatable)")
+    return Annotated[tuple[str, ...], tyro.conf.UseAppendAction, hint]
 
 
 @dataclass(frozen=True)
@@ -35,6 +43,7 @@ def _label_options():
     return {
         LabelServerConfig: {
             "dataset": DATASET_DIR,
+            "allow_host": Opt(type=_repeatable("HOST")),
             "annotator": Opt(
                 type=str | None,
                 default=None,

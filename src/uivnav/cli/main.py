@@ -12,12 +12,12 @@ from __future__ import annotations
 import os
 import sys
 
-from uivnav.cli import bench, deploy, evaluate, label, perception, policy, sim
+from uivnav.cli import bench, deploy, evaluate, label, log, perception, policy, sim
 from uivnav.cli.options import Command, parse
 from uivnav.errors import UivnavError
 
 # every command, in pipeline order: simulator, perception, labelling, policy, evaluation,
-# deployment, speed benchmarks
+# deployment and its flight logs, speed benchmarks
 COMMANDS: tuple[Command, ...] = (
     *sim.COMMANDS,
     *perception.COMMANDS,
@@ -25,6 +25,7 @@ COMMANDS: tuple[Command, ...] = (
     *policy.COMMANDS,
     *evaluate.COMMANDS,
     *deploy.COMMANDS,
+    *log.COMMANDS,
     *bench.COMMANDS,
 )
 BY_NAME = {c.name: c for c in COMMANDS}
@@ -32,6 +33,7 @@ BY_NAME = {c.name: c for c in COMMANDS}
 GROUPS = {
     "bench": "speed benchmarks (render, perception, pipeline) as JSON",
     "labels": "inspect a dataset's labels.csv",
+    "log": "check a deploy run's MCAP recording; repair one a crash left open",
 }
 # packages a plain install leaves out, and the extra that brings each (pyproject.toml)
 EXTRAS = {"torch": "train", "torchvision": "train", "onnxscript": "train"}

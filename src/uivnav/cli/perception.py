@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from uivnav.cli.options import Command, Opt, csv, csv_or_none, write_json
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_seed
 
 # --- dataset ---------------------------------------------------------------------------------
 
@@ -23,10 +23,24 @@ def _dataset_options():
     return {DatasetConfig: {"site_size_m": Opt(name="site-size", type=csv(float, "W,H"))}}
 
 
+def _frame_count(root) -> int:
+    from pathlib import Path
+
+    from uivnav.io.frames import FRAMES_CSV, read_frames
+
+    return len(read_frames(root)) if (Path(root) / FRAMES_CSV).is_file() else 0
+
+
 def _dataset(cfg) -> int:
     from uivnav.perception.dataset import make_dataset
 
-    print(f"wrote {make_dataset(cfg)}")
+    before = _frame_count(cfg.out)
+    root = make_dataset(cfg)
+    total = _frame_count(root)
+    if total == before:
+        print(f"{root} already holds these {total} frames: nothing rendered")
+    else:
+        print(f"wrote {root} ({total - before} frames rendered, {total} in all)")
     return 0
 
 
@@ -251,6 +265,9 @@ class PanelArgs:
     frames: int = 3  # frames (rows) shown
     seed: int = 0  # which frames
     models: ModelArgs = field(default_factory=ModelArgs)
+
+    def __post_init__(self) -> None:
+        require_seed(self.seed)
 
 
 def _panel(args: PanelArgs) -> int:

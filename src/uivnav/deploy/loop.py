@@ -273,6 +273,7 @@ class DeployLoop:
         self._fault_since = 0.0
         self.sent: list[tuple[float, PwmCommand]] = []
         self.failsafes: list[str] = []
+        self._link_warned: set[str] = set()
 
     # --- public ---------------------------------------------------------------------------
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -365,6 +366,7 @@ class DeployLoop:
                 if self.source.finished:
                     return "source ended"
                 status = self.vehicle.status()
+                self._warn_link(status)
                 causes = self._causes(now, frame, status, source_fault)
                 self._update_causes(now, {**causes, **dict([tick_error] if tick_error else [])})
                 if self._active and now - self._fault_since >= cfg.grace_s:
@@ -436,9 +438,8 @@ class DeployLoop:
                 self._neutral_quiet()
                 action = None
         if action is not None:
-            pwm = action_to_pwm(action, cfg.pwm)
             try:
-                self._send(pwm)
+                pwm = self._send_action(action)
                 state = "dry-run" if cfg.dry_run else "running"
             except Exception as exc:  # a broken link is a failsafe, not a crash
                 error = ("vehicle link", f"vehicle link error: {type(exc).__name__}: {exc}")
@@ -490,13 +491,31 @@ class DeployLoop:
                 f"camera frame is {now - frame[0]:.2f} s old (timeout {cfg.frame_timeout_s:g} s)"
             )
         if not cfg.dry_run and status.heartbeat_age_s > cfg.heartbeat_timeout_s:
+            moved = [w for w in status.link_warnings if "not followed" in w]
             causes["heartbeat"] = (
                 f"vehicle heartbeat lost ({status.heartbeat_age_s:.1f} s, "
-                f"timeout {cfg.heartbeat_timeout_s:g} s)"
+                f"timeout {cfg.heartbeat_timeout_s:g} s)" + "".join(f"; {w}" for w in moved)
             )
         if not cfg.dry_run and status.foreign_rc:
             causes["foreign RC"] = status.foreign_rc
         return causes
+
+    def _warn_link(self, status) -> None:
+        """One warning event for each new standing fact about the link or the camera."""
+        for what, warnings in (("link", status.link_warnings), ("camera", self.source.warnings)):
+            for warning in warnings:
+                if warning not in self._link_warned:
+                    self._link_warned.add(warning)
+                    self._event("warning", f"{what}: {warning}")
+
+    def _send_action(self, action: Action) -> PwmCommand:
+        cfg = self.config
+        if cfg.dry_run:
+            pwm = action_to_pwm(action, cfg.pwm)
+        else:
+            pwm = self.vehicle.send_action(action, cfg.pwm, cfg.period_s)
+        self.sent.append((time.monotonic(), pwm))
+        return pwm
 
     def _send(self, pwm: PwmCommand) -> None:
         self.sent.append((time.monotonic(), pwm))
@@ -573,6 +592,13 @@ class DeployConfig:
     connect_timeout_s: float = 10.0  # heartbeat wait, s
     loop: LoopConfig = field(default_factory=LoopConfig)
     sonar: str | None = None  # udp:HOST:PORT or serial:DEVICE[:BAUD] (uivnav.deploy.ping)
+    # a file holding the MAVLink 2 signing passphrase (as given to MAVProxy's `signing setup`);
+    # the link is then signed both ways and unsigned packets are refused
+    signing_key: str | None = None
+    vehicle_system: int = 1  # the vehicle's MAVLink system id (ArduSub SYSID_THISMAV)
+    # firmware: each action in ArduSub's terms (yaw a rate closed on ATTITUDE, pitch by
+    # FRAME_CONFIG; docs/deployment.md); pwm: the paper's PWM law held for the period
+    law: str = "firmware"
 
     def __post_init__(self) -> None:
         if self.sonar is not None:
@@ -586,23 +612,27 @@ class DeployConfig:
                 f"vehicle {self.vehicle!r} must be 'dry-run' or 'mavlink:CONNECTION' "
                 "(e.g. mavlink:udpin:0.0.0.0:14550)"
             )
+        if self.vehicle == "dry-run" and self.signing_key is not None:
+            raise UivnavError("signing_key needs a mavlink: vehicle (a dry run has no link)")
+        make_vehicle(self)  # checks the connection, the system id and the key's form
 
 
-def make_vehicle(spec: str, mode: str | None = None, connect_timeout_s: float = 10.0):
+def make_vehicle(cfg: DeployConfig):
     """``dry-run`` → :class:`DryRunVehicle`; ``mavlink:CONN`` → an ArduSub driver."""
     from uivnav.deploy.mavlink import MavlinkConfig, MavlinkVehicle
     from uivnav.deploy.vehicle import DryRunVehicle
 
-    if spec == "dry-run":
-        return DryRunVehicle(mode=mode or "ALT_HOLD")
-    if spec.startswith("mavlink:"):
-        return MavlinkVehicle(
-            MavlinkConfig(
-                connection=spec[len("mavlink:") :],
-                connect_timeout_s=connect_timeout_s,
-            )
+    if cfg.vehicle == "dry-run":
+        return DryRunVehicle(mode=cfg.loop.mode or "ALT_HOLD")
+    return MavlinkVehicle(
+        MavlinkConfig(
+            connection=cfg.vehicle[len("mavlink:") :],
+            connect_timeout_s=cfg.connect_timeout_s,
+            vehicle_system=cfg.vehicle_system,
+            signing_key=cfg.signing_key,
+            law=cfg.law,
         )
-    raise UivnavError(f"vehicle {spec!r} must be 'dry-run' or 'mavlink:CONNECTION'")
+    )
 
 
 def make_navigator(name: str, loop: LoopConfig | None = None):
@@ -628,7 +658,9 @@ def make_navigator(name: str, loop: LoopConfig | None = None):
             )
         )
         factor = {} if loop.depth_factor is None else {"depth_factor": loop.depth_factor}
-        return Navigator.default(memory=memory, shield=Shield(ShieldConfig(**factor)))
+        # the shield dead-reckons its remembered points by the same step as the memory
+        shield = Shield.for_period(ShieldConfig(**factor), period_s, CRUISE_MPS)
+        return Navigator.default(memory=memory, shield=shield)
     raise UivnavError(f"navigator must be one of {NAVIGATORS}, got {name!r}")
 
 
@@ -640,7 +672,7 @@ def deploy(cfg: DeployConfig) -> RunSummary:
     from uivnav.deploy.sources import make_source
 
     source = make_source(cfg.source, fps=cfg.loop.rate_hz)
-    vehicle = make_vehicle(cfg.vehicle, cfg.loop.mode, cfg.connect_timeout_s)
+    vehicle = make_vehicle(cfg)
     navigator = make_navigator(cfg.navigator, cfg.loop)
     with ExitStack() as stack:
         observers: list = [StatusLine()] if cfg.status_line else []

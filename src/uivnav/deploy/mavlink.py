@@ -25,6 +25,14 @@ links need ``HOST:PORT`` with a port in 1..65535, and the host of an outgoing li
 ``/dev/serial/by-id/…``, ``COM3`` on Windows) with an optional ``,BAUD`` (default 115200), opened
 with pyserial, and a missing device is a one-line error.
 
+The link talks to the vehicle only (:mod:`uivnav.deploy.link_guard`): a UDP link is pinned to
+the first peer whose HEARTBEAT is an ArduPilot submarine with system id ``vehicle_system``, never
+sends to another address, drops (and counts, and warns once about) every foreign datagram, and
+does not follow the vehicle to a new address — the pinned peer falls silent and the lost-link
+failsafe acts. With ``signing_key`` (a file holding the passphrase given to MAVProxy's
+``signing setup`` or QGC) the link is MAVLink 2 signed both ways and refuses unsigned or
+wrongly signed packets.
+
 Another ground station (QGC, a second script) overriding RC at the same time as we do is
 noticed: ArduSub reports the RC input it acts on in RC_CHANNELS, and when our axes there differ
 from every override we sent in the last ``rc_settle_s`` by more than ``rc_tolerance_us`` for
@@ -43,7 +51,9 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-from uivnav.deploy.pwm import PWM_NEUTRAL, PwmCommand
+from uivnav.actions import Action
+from uivnav.deploy.ardusub import ArduSubParams, FirmwareLaw
+from uivnav.deploy.pwm import PWM_NEUTRAL, PwmCommand, PwmConfig
 from uivnav.deploy.vehicle import VehicleInterface, VehicleStatus
 from uivnav.errors import UivnavError
 
@@ -56,12 +66,45 @@ CHANNEL_RELEASE = 0
 N_OVERRIDE_CHANNELS = 8
 _CMD_ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM
 _CMD_SET_MODE = 176  # MAV_CMD_DO_SET_MODE
+_CMD_SET_MESSAGE_INTERVAL = 511
 _ACK_OK = (0, 5)  # MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS
+STREAMS_HZ = {
+    # what the loop reads: attitude for the memory and the safety layer, RC_CHANNELS for the
+    # foreign-RC check, the rest for the recording and the operator
+    "ATTITUDE": 10.0,
+    "RC_CHANNELS": 10.0,
+    "SERVO_OUTPUT_RAW": 2.0,
+    "SYS_STATUS": 2.0,
+    "VFR_HUD": 4.0,
+    "DISTANCE_SENSOR": 5.0,
+    "LOCAL_POSITION_NED": 2.0,
+    "GLOBAL_POSITION_INT": 2.0,
+}
+"""Telemetry requested at connect (SET_MESSAGE_INTERVAL), Hz."""
+OPTIONAL_STREAMS = {
+    "DISTANCE_SENSOR": "no downward rangefinder reported",
+    "LOCAL_POSITION_NED": "",
+    "GLOBAL_POSITION_INT": "",
+}
+"""Streams a vehicle may rightly lack (no rangefinder; no GPS or DVL): never warned about, or
+said as a note."""
+DATA_STREAM_GROUPS_HZ = {2: 2, 3: 10, 6: 2, 10: 10, 11: 4, 12: 5}
+"""REQUEST_DATA_STREAM fallback (MAV_DATA_STREAM id → Hz): EXTENDED_STATUS, RC_CHANNELS,
+POSITION, EXTRA1 (ATTITUDE), EXTRA2 (VFR_HUD), EXTRA3 (DISTANCE_SENSOR)."""
+LAWS = ("firmware", "pwm")
+MODE_ALIASES = {"DEPTH_HOLD": "ALT_HOLD"}
+"""Mode names people use for ArduSub's: its depth hold is called ALT_HOLD."""
+EXTRA_MODES = {"SURFTRAK": 21}
+"""ArduSub modes pymavlink's table lacks, by number (SURFTRAK: altitude over the seabed)."""
 NETWORK_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 """pymavlink's network link kinds; ``udp:`` is its legacy name of ``udpin:`` (it binds)."""
 OUTGOING_KINDS = ("udpout", "tcp")
 CONNECTION_PREFIXES = tuple(f"{k}:" for k in NETWORK_KINDS) + ("/dev/", "COM")
 DEFAULT_BAUD = 115200
+
+
+class _Refused(UivnavError):
+    """The vehicle answered a command with a refusing COMMAND_ACK."""
 
 
 @dataclass(frozen=True)
@@ -117,10 +160,11 @@ def parse_link(spec, kinds: tuple[str, ...] = NETWORK_KINDS + ("serial",)) -> Li
     return Link(spec, kind, host=host, port=port)
 
 
-def open_link(link: Link, **kwargs):
+def open_link(link: Link, system_id: int | None = None, **kwargs):
     """Open a checked link with pymavlink (MAVLink 2, ardupilotmega dialect): host resolved
     and device present first, every failure a one-line :class:`UivnavError`. ``kwargs`` go
-    to ``mavlink_connection``."""
+    to ``mavlink_connection``. With ``system_id`` a UDP link is a
+    :class:`~uivnav.deploy.link_guard.GuardedUdp` pinned to that vehicle."""
     from pymavlink import mavutil
 
     if link.kind == "serial":
@@ -146,6 +190,17 @@ def open_link(link: Link, **kwargs):
     # version from this variable (and sets it itself when it first hears a MAVLink 2 packet)
     os.environ.setdefault("MAVLINK20", "1")
     try:
+        if system_id is not None and link.kind in ("udpin", "udp", "udpout"):
+            from uivnav.deploy.link_guard import GuardedUdp
+
+            mavutil.set_dialect("ardupilotmega")
+            return GuardedUdp(
+                f"{link.host}:{link.port}",
+                input=link.kind != "udpout",
+                system_id=system_id,
+                source_system=kwargs.get("source_system", 255),
+                source_component=kwargs.get("source_component", 0),
+            )
         return mavutil.mavlink_connection(link.pymavlink_device, dialect="ardupilotmega", **kwargs)
     except (OSError, ValueError, OverflowError) as exc:
         raise UivnavError(f"cannot open MAVLink connection {link.spec!r}: {exc}") from None
@@ -176,24 +231,49 @@ class MavlinkConfig:
     value must persist before :attr:`VehicleStatus.foreign_rc` reports another ground station.
     ``attitude_max_age_s``: an ATTITUDE older than this is reported as none (a stalled stream
     must not freeze the memory's heading; ArduSub streams it at ~10 Hz).
+    ``vehicle_system``: the vehicle's MAVLink system id (ArduSub's SYSID_THISMAV, 1 by default);
+    only its HEARTBEAT pins the link. ``signing_key``: a file with the MAVLink 2 signing
+    passphrase (the module docstring), or none for an unsigned link. ``stream_check_s``: how
+    long after asking for telemetry a stream that has not come is warned about by name.
+    ``ready_timeout_s``: how long a refused mode change or arming is retried (after boot
+    ArduSub refuses both for some seconds, until its estimates and pre-arm checks are good).
+    ``law``: ``firmware`` realizes each action in ArduSub's terms
+    (:class:`~uivnav.deploy.ardusub.FirmwareLaw`: a heading controller on ATTITUDE, pitch by
+    frame, with the parameters read at connect within ``param_timeout_s``); ``pwm`` holds the
+    paper's PWM law for the period (a vehicle whose channels are per-period changes).
     """
 
     connection: str = "udpin:0.0.0.0:14550"
     connect_timeout_s: float = 10.0
     command_timeout_s: float = 3.0
     gcs_heartbeat_hz: float = 1.0
-    override_hz: float = 5.0
+    override_hz: float = 10.0
     source_system: int = 255
     source_component: int = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
     rc_tolerance_us: int = 10
     rc_settle_s: float = 0.6
-    rc_grace_s: float = 0.5
+    rc_grace_s: float = 0.3
     attitude_max_age_s: float = 1.0
+    vehicle_system: int = 1
+    signing_key: str | None = None
+    stream_check_s: float = 3.0
+    ready_timeout_s: float = 30.0
+    law: str = "firmware"
+    param_timeout_s: float = 2.0
 
     def __post_init__(self) -> None:
         parse_link(self.connection)
+        if isinstance(self.vehicle_system, bool) or not 1 <= self.vehicle_system <= 255:
+            raise UivnavError(f"vehicle_system must be 1..255, got {self.vehicle_system!r}")
+        if self.law not in LAWS:
+            raise UivnavError(f"MAVLink law must be one of {LAWS}, got {self.law!r}")
+        if self.signing_key is not None and not str(self.signing_key).strip():
+            raise UivnavError("signing_key must name a file holding the passphrase")
         for name in (
             "attitude_max_age_s",
+            "ready_timeout_s",
+            "param_timeout_s",
+            "stream_check_s",
             "connect_timeout_s",
             "command_timeout_s",
             "gcs_heartbeat_hz",
@@ -236,18 +316,34 @@ class MavlinkVehicle(VehicleInterface):
         self._attitude_at = -math.inf  # monotonic time of the last ATTITUDE
         self._position: tuple[float, float, float] | None = None
         self._message = ""
+        self._message_at = -math.inf  # monotonic time of the last STATUSTEXT
+        self._seen: set[str] = set()  # message types the vehicle has sent
+        self._streams_asked_at: float | None = None
+        self._params: dict[str, float] = {}  # PARAM_VALUE by name
+        self.firmware = ArduSubParams()  # the law's parameters, read at connect
+        self._params_missing: tuple[str, ...] = ()
+        self._law: FirmwareLaw | None = None
+        self._law_on = False  # the law, not a fixed PWM, drives the override
         self._acks: dict[int, int] = {}
+        self._other_heartbeat = ""  # a HEARTBEAT that was not our vehicle's, for the error
+        self.overrides_sent = 0  # RC_CHANNELS_OVERRIDE packets handed to the link
 
     # --- link -----------------------------------------------------------------------------
     def connect(self) -> None:
+        from uivnav.deploy.link_guard import load_signing_key, sign
+
         cfg = self.config
+        key = None if cfg.signing_key is None else load_signing_key(cfg.signing_key)
         conn = open_link(
             cfg.link,
+            system_id=cfg.vehicle_system,
             source_system=cfg.source_system,
             source_component=cfg.source_component,
             autoreconnect=False,
             retries=0,  # one TCP attempt: a refused connection fails at once
         )
+        if key is not None:
+            sign(conn, key)
         self._conn = conn
         deadline = time.monotonic() + cfg.connect_timeout_s
         hb = None
@@ -259,10 +355,16 @@ class MavlinkVehicle(VehicleInterface):
             self.disconnect()
             raise UivnavError(f"MAVLink connection {cfg.connection!r} failed: {exc}") from None
         if hb is None:
+            refused = self._refused_signatures()
             self.disconnect()
+            why = "is the autopilot running and sending to this address?"
+            if self._other_heartbeat:
+                why = f"heard only {self._other_heartbeat}"
+            elif refused:
+                why = f"{refused} packets refused: unsigned or signed with another key"
             raise UivnavError(
-                f"no vehicle heartbeat on {cfg.connection!r} within {cfg.connect_timeout_s:g} s "
-                "(is the autopilot running and sending to this address?)"
+                f"no vehicle heartbeat (ArduSub, system {cfg.vehicle_system}) on "
+                f"{cfg.connection!r} within {cfg.connect_timeout_s:g} s ({why})"
             )
         conn.target_system = hb.get_srcSystem()
         conn.target_component = hb.get_srcComponent()
@@ -277,6 +379,9 @@ class MavlinkVehicle(VehicleInterface):
         self._stop.clear()
         self._thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
         self._thread.start()
+        if cfg.law == "firmware":
+            self._read_parameters()
+        self._request_streams()
 
     def disconnect(self) -> None:
         self._stop.set()
@@ -291,14 +396,15 @@ class MavlinkVehicle(VehicleInterface):
     # --- commands -------------------------------------------------------------------------
     def set_mode(self, mode: str) -> None:
         conn = self._require()
-        mapping = conn.mode_mapping() or {}
+        mapping = {**EXTRA_MODES, **(conn.mode_mapping() or {})}
+        mode = MODE_ALIASES.get(mode, mode)
         if mode not in mapping:
             raise UivnavError(
                 f"unknown flight mode {mode!r} for this vehicle; "
                 f"known: {', '.join(sorted(mapping))}"
             )
         number = mapping[mode]
-        self._command(
+        self._until_ready(
             lambda: conn.set_mode(number),
             _CMD_SET_MODE,
             f"mode {mode}",
@@ -307,22 +413,50 @@ class MavlinkVehicle(VehicleInterface):
 
     def arm(self) -> None:
         conn = self._require()
-        self._command(conn.arducopter_arm, _CMD_ARM, "arming", lambda: self._armed)
+        self._until_ready(conn.arducopter_arm, _CMD_ARM, "arming", lambda: self._armed)
+
+    def _until_ready(self, send, command_id: int, what: str, confirmed) -> None:
+        """:meth:`_command`, retried every second while the vehicle refuses it, up to
+        ``ready_timeout_s``: after boot ArduSub refuses ALT_HOLD until its depth estimate is
+        up ("need alt estimate") and arming until its pre-arm checks pass."""
+        deadline = time.monotonic() + self.config.ready_timeout_s
+        tries = 0
+        while True:
+            tries += 1
+            try:
+                self._command(send, command_id, what, confirmed)
+                return
+            except _Refused as exc:
+                if time.monotonic() + 1.0 > deadline:
+                    raise UivnavError(
+                        f"{exc} ({tries} tries in {self.config.ready_timeout_s:g} s)"
+                    ) from None
+                log.warning("%s; retrying in 1 s", exc)
+                time.sleep(1.0)
 
     def disarm(self) -> None:
         conn = self._require()
         self._command(conn.arducopter_disarm, _CMD_ARM, "disarming", lambda: not self._armed)
 
     def send_pwm(self, pwm: PwmCommand) -> None:
-        channels = override_channels(pwm)
         with self._lock:
-            if channels != self._override:
-                self._sent.append((time.monotonic(), channels))
-            self._override = channels
-            self._send_override(channels)
+            self._law_on = False
+            self._hold(pwm)
+
+    def send_action(self, action: Action, config: PwmConfig, period_s: float) -> PwmCommand:
+        if self.config.law == "pwm":
+            return super().send_action(action, config, period_s)
+        with self._lock:
+            if self._law is None or self._law.pwm_config != config:
+                self._law = FirmwareLaw(self.firmware, config)
+            pwm = self._law.command(action, self._yaw_now(), period_s)
+            self._law_on = True
+            self._hold(pwm)
+        return pwm
 
     def release(self) -> None:
         with self._lock:
+            self._law_on = False
             self._override = None
             self._sent.clear()
             self._foreign = None
@@ -342,6 +476,8 @@ class MavlinkVehicle(VehicleInterface):
                 position=self._position,
                 message=self._message,
                 foreign_rc=self._foreign_rc(now),
+                link_warnings=self._link_warnings(),
+                foreign_packets=self._foreign_packets(),
             )
 
     # --- internals ------------------------------------------------------------------------
@@ -351,34 +487,185 @@ class MavlinkVehicle(VehicleInterface):
         return self._conn
 
     def _command(self, send, command_id: int, what: str, confirmed) -> None:
-        """Send a command, then wait until a heartbeat confirms it or an ACK refuses it."""
+        """Send a command, then wait until a heartbeat confirms it or an ACK refuses it
+        (:class:`_Refused`). Errors quote the vehicle's STATUSTEXT only if sent since."""
         with self._lock:
             self._acks.pop(command_id, None)
+            sent_at = time.monotonic()
             send()
-        deadline = time.monotonic() + self.config.command_timeout_s
+        deadline = sent_at + self.config.command_timeout_s
         while time.monotonic() < deadline:
             if confirmed():
                 return
             result = self._acks.get(command_id)
             if result is not None and result not in _ACK_OK:
-                raise UivnavError(
-                    f"vehicle refused {what} (MAV_RESULT {result})"
-                    + (f": {self._message}" if self._message else "")
+                time.sleep(0.1)  # ArduSub sends the reason (STATUSTEXT) beside the ACK
+                said = self._message if self._message_at >= sent_at else ""
+                raise _Refused(
+                    f"vehicle refused {what} (MAV_RESULT {result})" + (f": {said}" if said else "")
                 )
             time.sleep(0.02)
+        said = self._message if self._message_at >= sent_at else ""
         raise UivnavError(
             f"vehicle did not confirm {what} within {self.config.command_timeout_s:g} s"
-            + (f" (last message: {self._message})" if self._message else "")
+            + (f" (it said: {said})" if said else " (it said nothing since)")
         )
+
+    def _request_streams(self) -> None:
+        """Ask for the telemetry the loop reads: SET_MESSAGE_INTERVAL per message; where the
+        vehicle does not accept that, REQUEST_DATA_STREAM per group (which ArduPilot saves in
+        its SRn_* parameters, hence second)."""
+        from pymavlink import mavutil
+
+        conn = self._require()
+        with self._lock:
+            self._acks.pop(_CMD_SET_MESSAGE_INTERVAL, None)
+            for name, hz in STREAMS_HZ.items():
+                msg_id = getattr(mavutil.mavlink, f"MAVLINK_MSG_ID_{name}")
+                conn.mav.command_long_send(
+                    conn.target_system,
+                    conn.target_component,
+                    _CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    msg_id,
+                    1e6 / min(50.0, hz * self.firmware.speedup),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            self._streams_asked_at = time.monotonic()
+        deadline = self._streams_asked_at + min(1.0, self.config.command_timeout_s)
+        while time.monotonic() < deadline:
+            if self._acks.get(_CMD_SET_MESSAGE_INTERVAL) in _ACK_OK:
+                return
+            time.sleep(0.02)
+        log.info("MAVLink: SET_MESSAGE_INTERVAL not accepted; asking with REQUEST_DATA_STREAM")
+        with self._lock:
+            for stream_id, hz in DATA_STREAM_GROUPS_HZ.items():
+                conn.mav.request_data_stream_send(
+                    conn.target_system, conn.target_component, stream_id, hz, 1
+                )
+
+    def _missing_streams(self) -> list[str]:
+        """Warnings for asked-for streams that have not come within ``stream_check_s``."""
+        asked = self._streams_asked_at
+        if asked is None or time.monotonic() - asked < self.config.stream_check_s:
+            return []
+        out = []
+        for name in STREAMS_HZ:
+            if name in self._seen:
+                continue
+            if name not in OPTIONAL_STREAMS:
+                why = {
+                    "ATTITUDE": ": the survey memory runs on the commanded heading",
+                    "RC_CHANNELS": ": another ground station's override cannot be noticed",
+                }.get(name, "")
+                out.append(f"no {name} from the vehicle although asked for{why}")
+            elif OPTIONAL_STREAMS[name]:
+                out.append(f"no {name}: {OPTIONAL_STREAMS[name]}")
+        return out
 
     def _wait_vehicle_heartbeat(self, timeout: float):
         deadline = time.monotonic() + timeout
+        from pymavlink import mavutil
+
+        from uivnav.deploy.link_guard import is_vehicle_heartbeat
+
         while True:
             msg = self._conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
-            if msg is not None and self._conn.probably_vehicle_heartbeat(msg):
+            if is_vehicle_heartbeat(msg, self.config.vehicle_system):
                 return msg
+            if msg is not None and msg.type != mavutil.mavlink.MAV_TYPE_GCS:
+                self._other_heartbeat = (
+                    f"a HEARTBEAT of system {msg.get_srcSystem()} with MAV_TYPE {msg.type} and "
+                    f"MAV_AUTOPILOT {msg.autopilot}, not an ArduPilot submarine (MAV_TYPE 12, "
+                    f"MAV_AUTOPILOT 3) with system id {self.config.vehicle_system}"
+                )
             if time.monotonic() >= deadline:
                 return None
+
+    def _hold(self, pwm: PwmCommand, send: bool = True) -> None:
+        """Make ``pwm`` the override held (and re-sent at ``override_hz``); lock held."""
+        channels = override_channels(pwm)
+        if channels != self._override:
+            self._sent.append((time.monotonic(), channels))
+        self._override = channels
+        if send:
+            self._send_override(channels)
+
+    def _yaw_now(self) -> float | None:
+        """The vehicle's NED yaw from a fresh ATTITUDE, or None."""
+        if time.monotonic() - self._attitude_at > self.config.attitude_max_age_s:
+            return None
+        return self._attitude[2]
+
+    def _read_parameters(self) -> None:
+        """Read the law's parameters (PARAM_REQUEST_READ); ArduSub's defaults for any that do
+        not come within ``param_timeout_s`` (said once)."""
+        conn = self._require()
+        names = ArduSubParams.names()
+        with self._lock:
+            for name in names:
+                conn.mav.param_request_read_send(
+                    conn.target_system, conn.target_component, name.encode("ascii"), -1
+                )
+        deadline = time.monotonic() + self.config.param_timeout_s
+        while time.monotonic() < deadline and not all(n in self._params for n in names):
+            time.sleep(0.02)
+        with self._lock:
+            got = {n: self._params[n] for n in names if n in self._params}
+            self.firmware = ArduSubParams(**got)
+            # a real vehicle has no SIM_SPEEDUP: its absence is no fault
+            self._params_missing = tuple(n for n in names if n not in got and n != "SIM_SPEEDUP")
+        log.info(
+            "MAVLink: FRAME_CONFIG %d (%s), ACRO_YAW_P %g",
+            self.firmware.FRAME_CONFIG,
+            "can pitch" if self.firmware.can_pitch else "cannot pitch: pitch classes as heave",
+            self.firmware.ACRO_YAW_P,
+        )
+
+    def _refused_signatures(self) -> int:
+        """Packets the link refused for their signature (the pinned peer's and before)."""
+        conn = self._conn
+        if conn is None or conn.mav.signing.secret_key is None:
+            return 0
+        return int(conn.mav.signing.reject_count) + int(getattr(conn, "refused_before_pinning", 0))
+
+    def _foreign_packets(self) -> int:
+        conn = self._conn
+        if conn is None:
+            return 0
+        return int(getattr(conn, "foreign_datagrams", 0)) + int(conn.mav.signing.reject_count)
+
+    def _link_warnings(self) -> tuple[str, ...]:
+        """Standing facts about the link, each worded without counts (said once each)."""
+        conn = self._conn
+        out = []
+        peer = getattr(conn, "peer", None)
+        pinned = "" if peer is None else f"{peer[0]}:{peer[1]}"
+        foreign = getattr(conn, "foreign_peer", None)
+        if foreign is not None:
+            out.append(
+                f"ignoring MAVLink from {foreign[0]}:{foreign[1]}: the link is pinned to the "
+                f"vehicle at {pinned}"
+            )
+        elsewhere = getattr(conn, "vehicle_elsewhere", None)
+        if elsewhere is not None:
+            addr = elsewhere[0]
+            out.append(
+                f"a HEARTBEAT of system {self.config.vehicle_system} came from {addr[0]}:{addr[1]},"
+                f" not the pinned {pinned}: not followed (restart deploy if the vehicle moved)"
+            )
+        if self._refused_signatures():
+            out.append("refusing unsigned or wrongly signed MAVLink packets (signing is on)")
+        if self._params_missing:
+            out.append(
+                f"parameters not read ({', '.join(self._params_missing)}): ArduSub's defaults "
+                "assumed for the firmware law"
+            )
+        return tuple(out + self._missing_streams())
 
     def _send_gcs_heartbeat(self) -> None:
         from pymavlink import mavutil
@@ -393,6 +680,7 @@ class MavlinkVehicle(VehicleInterface):
         if conn is None:
             return
         conn.mav.rc_channels_override_send(conn.target_system, conn.target_component, *channels)
+        self.overrides_sent += 1
 
     def _io_loop(self) -> None:
         next_hb = next_override = 0.0
@@ -411,8 +699,11 @@ class MavlinkVehicle(VehicleInterface):
                         self._send_gcs_heartbeat()
                         next_hb = now + 1.0 / self.config.gcs_heartbeat_hz
                     if self._override is not None and now >= next_override:
+                        if self._law_on:
+                            self._hold(self._law.update(self._yaw_now()), send=False)
                         self._send_override(self._override)
-                        next_override = now + 1.0 / self.config.override_hz
+                        hz = self.config.override_hz * self.firmware.speedup
+                        next_override = now + 1.0 / min(50.0, hz)
                 except OSError as exc:
                     self._message = f"link error: {exc}"
             self._stop.wait(0.02)
@@ -420,12 +711,15 @@ class MavlinkVehicle(VehicleInterface):
     def _on_message(self, msg) -> None:
         from pymavlink import mavutil
 
+        from uivnav.deploy.link_guard import is_vehicle_heartbeat
+
         kind = msg.get_type()
         target = getattr(self._conn, "target_system", 0)
         if target and msg.get_srcSystem() != target:
             return
+        self._seen.add(kind)
         if kind == "HEARTBEAT":
-            if not self._conn.probably_vehicle_heartbeat(msg):
+            if not is_vehicle_heartbeat(msg, self.config.vehicle_system):
                 return
             self._last_hb = time.monotonic()
             self._armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -438,8 +732,11 @@ class MavlinkVehicle(VehicleInterface):
             self._position = (float(msg.x), float(msg.y), float(msg.z))
         elif kind == "RC_CHANNELS":
             self._check_rc([int(getattr(msg, f"chan{i + 1}_raw")) for i in range(8)])
+        elif kind == "PARAM_VALUE":
+            self._params[str(msg.param_id)] = float(msg.param_value)
         elif kind == "STATUSTEXT":
             self._message = str(msg.text)
+            self._message_at = time.monotonic()
             log.info("vehicle says: %s", self._message)
         elif kind == "COMMAND_ACK":
             self._acks[int(msg.command)] = int(msg.result)

@@ -3,31 +3,36 @@
 ``uivnav sim-vehicle`` plays the autopilot side with pymavlink (so both ends use the real
 protocol library) and moves the simulated vehicle of :mod:`uivnav.sim.vehicle`:
 
-- HEARTBEAT at 1 Hz (MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, the SAFETY_ARMED flag,
-  ``custom_mode`` = ArduSub mode number, starting in MANUAL; MAV_STATE_CRITICAL while the
-  pilot-input failsafe holds); MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_DO_SET_MODE (and
-  SET_MODE) are obeyed and acknowledged with COMMAND_ACK.
+- HEARTBEAT at 1 Hz (MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, ArduSub's base_mode
+  flags — 81 disarmed, 209 armed —, ``custom_mode`` = ArduSub mode number, starting in
+  MANUAL; MAV_STATE_CRITICAL while a failsafe holds or before ``prearm_s``);
+  MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_DO_SET_MODE (and SET_MODE, SURFTRAK = 21 included)
+  are obeyed and acknowledged with COMMAND_ACK — ALT_HOLD, SURFTRAK and arming refused, with
+  ArduSub's STATUSTEXT, for ``prearm_s`` after boot.
 - RC_CHANNELS_OVERRIDE from the ground station whose system id is SYSID_MYGCS (255, as
   ArduSub accepts control only from its GCS) on ArduSub's channels
   (:data:`~uivnav.deploy.mavlink.ARDUSUB_CHANNELS`): 65535 leaves a channel as is, 0 releases
   it (no RC here: it reads neutral), other values are clamped to 1100–1900 µs; the last sender
-  wins, as on ArduSub, so a second ground station with the same id is obeyed too. Without any
-  override for ``pilot_timeout_s`` every input goes neutral and "Lost manual control" is sent,
-  as ArduSub's pilot-input failsafe does.
-- While armed the inputs are decoded with the inverse of the PWM law
-  (:func:`~uivnav.deploy.pwm.pwm_to_command`): a yaw / pitch command of ``c`` steps turns the
-  vehicle at ``c·δ`` per control period (``vehicle.period_s``, the benchmark's turn per step),
-  and the surge command flies at ``speed_mps · c / surge_command`` (0 stops: the yaw then turns
-  the vehicle in place), reached at most at ``surge_accel_mps2`` and turning at most at
-  ``max_yaw_rate_dps`` (:class:`~uivnav.sim.vehicle.VehicleConfig`), integrated continuously at
-  ``physics_hz`` with the benchmark's collision sweep (:func:`uivnav.sim.vehicle.step`).
-  Heave, roll and lateral are not simulated (the benchmark vehicle climbs by pitching) and the
-  emulator never flies backwards.
+  wins, as on ArduSub, so a second ground station with the same id is obeyed too. An override
+  older than ``override_time_s`` (RC_OVERRIDE_TIME) lapses to neutral; without any for
+  ``pilot_timeout_s`` "Lost manual control" is sent and, with ``pilot_failsafe`` disarm
+  (FS_PILOT_INPUT 2, ArduSub's default), the vehicle disarms; without a ground-station
+  HEARTBEAT for ``gcs_timeout_s`` (FS_GCS) it disarms too.
+- While armed the channels are read with ArduSub's ALT_HOLD laws (:mod:`uivnav.deploy.ardusub`):
+  yaw as a rate, pitch as a lean-angle setpoint on the Heavy ``frame`` (followed with a 0.5 s
+  time constant) and not at all on the standard one, heave as a climb rate, and the surge
+  command flies at ``speed_mps · c / surge_command`` (0 stops: the yaw then turns the vehicle
+  in place), reached at most at ``surge_accel_mps2``; the yaw rate is capped at
+  ``max_yaw_rate_dps`` (:class:`~uivnav.sim.vehicle.VehicleConfig`). The motion is integrated
+  at ``physics_hz`` with the benchmark's collision sweep (:func:`uivnav.sim.vehicle.step`);
+  roll and lateral are not simulated and the emulator never flies backwards.
 
-Telemetry goes out from a :class:`TelemetryScheduler` at ArduSub's default stream rates (its
-SRn_* groups, ArduPilot's ``GCS_MAVLink_Parameters.cpp``: RAW_SENS 2 Hz, EXT_STAT 2, RC_CHAN 2,
-POSITION 3, EXTRA1 10, EXTRA2 10), reported as the SR0_* parameters; the rates are fixed
-(REQUEST_DATA_STREAM is not obeyed). New sensors join with :meth:`SimVehicle.add_stream`:
+Telemetry goes out from a :class:`TelemetryScheduler` only when asked for, as on ArduSub
+before mid-2024: SET_MESSAGE_INTERVAL per message (−1 stops, 0 restores the default) and
+REQUEST_DATA_STREAM per group; with ``stream_defaults`` from boot at ArduSub's default stream
+rates (its SRn_* groups, ArduPilot's ``GCS_MAVLink_Parameters.cpp``: RAW_SENS 2 Hz, EXT_STAT
+2, RC_CHAN 2, POSITION 3, EXTRA1 10, EXTRA2 10), reported as the SR0_* parameters. Positions
+are sent only with ``position_source``. New sensors join with :meth:`SimVehicle.add_stream`:
 
 - SYS_STATUS (EXT_STAT) with the battery of :class:`BatteryConfig`: voltage (mV), current (cA)
   and remaining (%), drained by the thrusters;
@@ -81,6 +86,7 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from uivnav.actions import HOLD
+from uivnav.deploy.ardusub import FRAMES, ArduSubParams
 from uivnav.deploy.mavlink import (
     ARDUSUB_CHANNELS,
     CHANNEL_IGNORE,
@@ -89,7 +95,7 @@ from uivnav.deploy.mavlink import (
     parse_link,
 )
 from uivnav.deploy.pwm import PWM_HARD_MAX, PWM_HARD_MIN, PWM_NEUTRAL, PwmConfig, pwm_to_command
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_seed
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.metrics import MetricsAccumulator
 from uivnav.sim.vehicle import Pose, StepResult, VehicleConfig, start_pose, step
@@ -99,6 +105,9 @@ log = logging.getLogger(__name__)
 
 EARTH_RADIUS_M = 6_378_137.0
 MODE_MANUAL = 19  # ArduSub custom_mode numbers (pymavlink's mode_mapping_sub)
+MODE_ALT_HOLD = 2
+GUIDED_MODES = (3, 4, 7, 16)  # AUTO, GUIDED, CIRCLE, POSHOLD
+MODE_SURFTRAK = 21  # ArduSub's SURFTRAK (altitude over the seabed), not in pymavlink's table
 SYSID = 1  # SYSID_THISMAV
 SURFACE_HPA = 1013.25
 GRAVITY = 9.80665
@@ -114,6 +123,17 @@ VECTORED_FRAME = (
     (-1, 0, 0, -1, 0, 0),
 )
 _MIXER_AXES = ("roll", "pitch", "yaw", "heave", "surge", "lateral")
+PILOT_FAILSAFES = {"warn": 1, "disarm": 2}  # FS_PILOT_INPUT values
+LEAN_TIME_CONSTANT_S = 0.5  # how fast the Heavy frame's pitch follows its lean setpoint
+_DATA_STREAM_GROUPS = {  # MAV_DATA_STREAM ids → the StreamRates group they set
+    0: "all",
+    1: "raw_sens",
+    2: "ext_stat",
+    3: "rc_chan",
+    6: "position",
+    10: "extra1",
+    11: "extra2",
+}
 
 
 @dataclass(frozen=True)
@@ -175,7 +195,9 @@ class SimVehicleConfig:
     pilot_timeout_s: float = 3.0  # no RC override for this long → neutral, s
     gcs_sysid: int = 255  # MAVLink system id of the ground station it obeys
     specific_gravity: float = 1.024  # water specific gravity (1.024: sea water)
-    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    # the simulated vehicle; its frame: standard (FRAME_CONFIG 1, vectored: cannot pitch, as
+    # ArduSub's default) or heavy (FRAME_CONFIG 2, vectored_6dof)
+    vehicle: VehicleConfig = field(default_factory=lambda: VehicleConfig(frame="standard"))
     pwm: PwmConfig = field(default_factory=PwmConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     water: str = "coastal_1C"  # water type preset
@@ -183,6 +205,22 @@ class SimVehicleConfig:
     origin_lat_deg: float = 0.0  # GPS latitude of the site origin, deg
     origin_lon_deg: float = 0.0  # GPS longitude of the site origin, deg
     sonar: str | None = None  # udpin:HOST:PORT: serve the simulated forward sonar (Ping protocol)
+    # a file with the MAVLink 2 signing passphrase: sign everything, refuse unsigned packets
+    signing_key: str | None = None
+    # stream telemetry from boot at the SR0_* rates (ArduSub from mid-2024); off: like the
+    # Sub-4.5 firmware, nothing but HEARTBEAT until SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM
+    stream_defaults: bool = False
+    # refuse ALT_HOLD and arming for this long after boot ("need alt estimate", "PreArm:
+    # Battery 1 unhealthy", as ArduSub does until its estimates and sensors settle), s
+    prearm_s: float = 0.0
+    # a position source (GPS, DVL): GLOBAL_POSITION_INT and LOCAL_POSITION_NED are sent only
+    # with one, as on ArduSub (a standard BlueROV2 has none)
+    position_source: bool = False
+    override_time_s: float = 3.0  # RC_OVERRIDE_TIME: an override older than this lapses, s
+    # FS_PILOT_INPUT after pilot_timeout_s without pilot input: disarm (ArduSub's default 2)
+    # or warn (1: neutral inputs and a warning)
+    pilot_failsafe: str = "disarm"
+    gcs_timeout_s: float = 5.0  # FS_GCS_TIMEOUT: no GCS heartbeat this long → disarm, s
 
     def __post_init__(self) -> None:
         parse_link(self.connection, kinds=("udpout", "udpin", "tcpin"))
@@ -196,6 +234,17 @@ class SimVehicleConfig:
             v = getattr(self, name)
             if not 0 < v <= hi:
                 raise UivnavError(f"sim-vehicle {name} must be in (0, {hi}], got {v!r}")
+        if self.pilot_failsafe not in PILOT_FAILSAFES:
+            raise UivnavError(
+                f"pilot_failsafe must be one of {tuple(PILOT_FAILSAFES)}, got "
+                f"{self.pilot_failsafe!r}"
+            )
+        for name in ("override_time_s", "gcs_timeout_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not 0 < value <= 600:
+                raise UivnavError(f"{name} must be in (0, 600] s, got {value!r}")
+        if isinstance(self.prearm_s, bool) or not 0 <= self.prearm_s <= 600:
+            raise UivnavError(f"prearm_s must be in [0, 600] s, got {self.prearm_s!r}")
         if not 0 < self.pilot_timeout_s <= 60:
             raise UivnavError(f"pilot_timeout_s must be in (0, 60], got {self.pilot_timeout_s!r}")
         if not 1 <= self.gcs_sysid <= 255:
@@ -204,6 +253,11 @@ class SimVehicleConfig:
             raise UivnavError(
                 f"specific_gravity must be in [0.9, 1.1], got {self.specific_gravity!r}"
             )
+        for name, hi in (("origin_lat_deg", 90), ("origin_lon_deg", 180)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, int | float) and -hi <= v <= hi):
+                raise UivnavError(f"{name} must be a number in [-{hi}, {hi}] degrees, got {v!r}")
+        require_seed(self.seed)
         if self.pwm.surge_command == 0:
             raise UivnavError("the sim-vehicle needs a non-zero PWM surge_command to scale speed")
 
@@ -231,28 +285,54 @@ def vectored_outputs(channels: list[int]) -> list[float]:
 
 
 class TelemetryScheduler:
-    """MAVLink streams, each sent at its own rate from the emulator's MAVLink thread."""
+    """MAVLink streams, each sent at its own rate from the emulator's MAVLink thread.
+
+    Each stream keeps its default rate (what a SET_MESSAGE_INTERVAL of 0 restores) and its
+    ArduPilot stream group (what REQUEST_DATA_STREAM sets); ``rates`` lists the ones on."""
 
     def __init__(self) -> None:
-        self._streams: list[list] = []  # [name, period_s, send, next_t]
+        self._streams: dict[str, list] = {}  # name → [hz, send, next_t, default_hz, group]
 
-    def add(self, name: str, hz: float, send: Callable[[], None]) -> None:
-        """Send ``send()`` every ``1/hz`` s (``hz`` 0: never)."""
-        if not (isinstance(hz, (int, float)) and 0 <= hz <= 1000):
-            raise UivnavError(f"stream {name} rate must be in [0, 1000] Hz, got {hz!r}")
-        if hz > 0:
-            self._streams.append([name, 1.0 / hz, send, 0.0])
+    def add(
+        self, name: str, hz: float, send: Callable[[], None], group: str = "", on: bool = True
+    ) -> None:
+        """Send ``send()`` every ``1/hz`` s (``hz`` 0: never); ``on=False``: not until asked."""
+        self._check(name, hz)
+        self._streams[name] = [hz if on else 0.0, send, 0.0, hz, group]
+
+    def set_rate(self, name: str, hz: float | None) -> bool:
+        """Stream ``name`` at ``hz`` (0 off, None its default); False for an unknown stream."""
+        stream = self._streams.get(name)
+        if stream is None:
+            return False
+        hz = stream[3] if hz is None else hz
+        self._check(name, hz)
+        stream[0] = hz
+        return True
+
+    def set_group(self, group: str, hz: float) -> None:
+        """Every stream of ``group`` (every stream but the heartbeat for ``all``) at ``hz``."""
+        for name, stream in self._streams.items():
+            if stream[4] and (group in ("all", stream[4])):
+                self.set_rate(name, hz)
 
     @property
     def rates(self) -> dict[str, float]:
-        return {name: 1.0 / period for name, period, _, _ in self._streams}
+        return {name: float(st[0]) for name, st in self._streams.items() if st[0] > 0}
 
     def run(self, now: float) -> None:
         """Send every stream that is due (a late one is not sent twice to catch up)."""
-        for stream in self._streams:
-            if now >= stream[3]:
-                stream[2]()
-                stream[3] = max(stream[3] + stream[1], now)
+        for stream in self._streams.values():
+            if stream[0] > 0 and now >= stream[2]:
+                stream[1]()
+                period = 1.0 / stream[0]
+                late = now - stream[2] > period  # just (re)started, or the thread stalled
+                stream[2] = now + period if late else stream[2] + period
+
+    @staticmethod
+    def _check(name: str, hz) -> None:
+        if isinstance(hz, bool) or not (isinstance(hz, (int, float)) and 0 <= hz <= 1000):
+            raise UivnavError(f"stream {name} rate must be in [0, 1000] Hz, got {hz!r}")
 
 
 class SimVehicle:
@@ -301,23 +381,38 @@ class SimVehicle:
         self._param_queue: list[int] = []
         self._link_warning = ""
         self.gcs_seen = False
+        self._gcs_heartbeat_at = -math.inf
+        self._armed_at = -math.inf
+        self.failsafe = ""  # the last failsafe that disarmed ("pilot input", "GCS")
+        self.firmware = ArduSubParams(
+            FRAME_CONFIG=float(FRAMES[cfg.vehicle.frame]), SIM_SPEEDUP=float(cfg.time_scale)
+        )
+        self.overrides_received = 0  # RC_CHANNELS_OVERRIDE packets obeyed
         self.failure: str | None = None
         self.telemetry = TelemetryScheduler()
         r = cfg.rates
-        self.add_stream("HEARTBEAT", 1.0, self._send_heartbeat)
-        self.add_stream("SYS_STATUS", r.ext_stat, self._send_sys_status)
-        self.add_stream("RC_CHANNELS", r.rc_chan, self._send_rc_channels)
-        self.add_stream("SERVO_OUTPUT_RAW", r.rc_chan, self._send_servo_output)
-        self.add_stream("GLOBAL_POSITION_INT", r.position, self._send_global_position)
-        self.add_stream("LOCAL_POSITION_NED", r.position, self._send_local_position)
-        self.add_stream("ATTITUDE", r.extra1, self._send_attitude)
-        self.add_stream("VFR_HUD", r.extra2, self._send_vfr_hud)
-        self.add_stream("SCALED_PRESSURE", r.raw_sens, self._send_scaled_pressure)
+        self.telemetry.add("HEARTBEAT", 1.0, self._send_heartbeat)
+        self.add_stream("SYS_STATUS", r.ext_stat, self._send_sys_status, "ext_stat")
+        self.add_stream("RC_CHANNELS", r.rc_chan, self._send_rc_channels, "rc_chan")
+        self.add_stream("SERVO_OUTPUT_RAW", r.rc_chan, self._send_servo_output, "rc_chan")
+        if cfg.position_source:
+            self.add_stream(
+                "GLOBAL_POSITION_INT", r.position, self._send_global_position, "position"
+            )
+            self.add_stream("LOCAL_POSITION_NED", r.position, self._send_local_position, "position")
+        self.add_stream("ATTITUDE", r.extra1, self._send_attitude, "extra1")
+        self.add_stream("VFR_HUD", r.extra2, self._send_vfr_hud, "extra2")
+        self.add_stream("SCALED_PRESSURE", r.raw_sens, self._send_scaled_pressure, "raw_sens")
 
     # --- lifecycle ------------------------------------------------------------------------
     def start(self) -> SimVehicle:
         cfg = self.config
+        from uivnav.deploy.link_guard import load_signing_key, sign
+
+        key = None if cfg.signing_key is None else load_signing_key(cfg.signing_key)
         self._conn = open_link(parse_link(cfg.connection), source_system=SYSID, source_component=1)
+        if key is not None:
+            sign(self._conn, key)
         try:
             self._render_once()  # also compiles the renderer before anyone asks for frames
             self._http = ThreadingHTTPServer((cfg.frame_host, cfg.frame_port), _handler(self))
@@ -357,9 +452,11 @@ class SimVehicle:
         t.start()
         self._threads.append(t)
 
-    def add_stream(self, name: str, hz: float, send: Callable[[], None]) -> None:
-        """Add a telemetry stream: ``send()`` (which may use :attr:`mav`) every ``1/hz`` s."""
-        self.telemetry.add(name, hz, send)
+    def add_stream(self, name: str, hz: float, send: Callable[[], None], group: str) -> None:
+        """Add a telemetry stream of ArduPilot stream ``group`` (a :class:`StreamRates` field):
+        ``send()`` (which may use :attr:`mav`) every ``1/hz`` s — from boot with
+        ``stream_defaults``, else once a ground station asks for it."""
+        self.telemetry.add(name, hz, send, group, on=self.config.stream_defaults)
 
     @property
     def mav(self):
@@ -456,9 +553,11 @@ class SimVehicle:
         params = [
             ("SYSID_THISMAV", SYSID, i16),
             ("SYSID_MYGCS", cfg.gcs_sysid, i16),
-            ("FRAME_CONFIG", 1, i8),  # vectored: the SERVO_OUTPUT_RAW mix
-            ("FS_PILOT_INPUT", 1, i8),  # neutral inputs and a warning, no disarm
+            ("FS_PILOT_INPUT", PILOT_FAILSAFES[cfg.pilot_failsafe], i8),
             ("FS_PILOT_TIMEOUT", cfg.pilot_timeout_s, f32),
+            ("FS_GCS_ENABLE", 1, i8),  # disarm
+            ("FS_GCS_TIMEOUT", cfg.gcs_timeout_s, f32),
+            ("RC_OVERRIDE_TIME", cfg.override_time_s, f32),
             ("RCMAP_PITCH", ch["pitch"], i8),
             ("RCMAP_ROLL", ch["roll"], i8),
             ("RCMAP_THROTTLE", ch["heave"], i8),
@@ -473,6 +572,8 @@ class SimVehicle:
         ]
         for f in fields(cfg.rates):
             params.append((f"SR0_{f.name.upper()}", getattr(cfg.rates, f.name), i16))
+        for name in ArduSubParams.names():  # the input laws' (FRAME_CONFIG among them)
+            params.append((name, getattr(self.firmware, name), f32))
         return [(name, float(value), kind) for name, value, kind in params]
 
     def _send_param(self, index: int) -> None:
@@ -518,14 +619,22 @@ class SimVehicle:
         ours = getattr(msg, "target_system", 0) in (0, SYSID)
         if kind == "HEARTBEAT":
             self.gcs_seen = True
+            if msg.get_srcSystem() == self.config.gcs_sysid:
+                self._gcs_heartbeat_at = time.monotonic()
         elif kind == "COMMAND_LONG" and ours:
             result = m.MAV_RESULT_UNSUPPORTED
             if msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:
-                self._set_armed(msg.param1 >= 0.5)
-                result = m.MAV_RESULT_ACCEPTED
+                result = self._arm_command(msg.param1 >= 0.5)
             elif msg.command == m.MAV_CMD_DO_SET_MODE:
                 result = self._set_mode(int(msg.param2))
+            elif msg.command == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+                result = self._set_interval(int(msg.param1), float(msg.param2))
             self._conn.mav.command_ack_send(msg.command, result)
+        elif kind == "REQUEST_DATA_STREAM" and ours:
+            group = _DATA_STREAM_GROUPS.get(int(msg.req_stream_id))
+            if group is not None:
+                hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+                self.telemetry.set_group(group, min(hz, 50.0))
         elif kind == "SET_MODE" and ours:
             self._set_mode(int(msg.custom_mode))
         elif kind == "PARAM_REQUEST_LIST" and ours:
@@ -553,6 +662,7 @@ class SimVehicle:
                     )
                 self._last_override = time.monotonic()
                 self.pilot_lost = False
+                self.overrides_received += 1
 
     def _statustext(self, severity: int, text: str) -> None:
         self._conn.mav.statustext_send(severity, text.encode("ascii")[:50])
@@ -563,6 +673,9 @@ class SimVehicle:
         with self._lock:
             changed = armed != self.armed
             self.armed = armed
+            if changed and armed:
+                self._armed_at = time.monotonic()
+                self.pilot_lost = False
             if changed and not armed:
                 self._flush_period()
         if changed:
@@ -570,11 +683,40 @@ class SimVehicle:
             self._statustext(mavutil.mavlink.MAV_SEVERITY_INFO, text)
             self._send_heartbeat()
 
+    def _arm_command(self, arm: bool) -> int:
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        if arm and self.sim_time < self.config.prearm_s:
+            self._statustext(m.MAV_SEVERITY_CRITICAL, "PreArm: Battery 1 unhealthy")
+            return m.MAV_RESULT_FAILED
+        self._set_armed(arm)
+        return m.MAV_RESULT_ACCEPTED
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: −1 stops, 0 restores the default, else µs between."""
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        kind = m.mavlink_map.get(msg_id)
+        if kind is None or not math.isfinite(interval_us) or interval_us < -1:
+            return m.MAV_RESULT_DENIED
+        hz = None if interval_us == 0 else 0.0 if interval_us < 0 else 1e6 / interval_us
+        ok = self.telemetry.set_rate(kind.msgname, None if hz is None else min(hz, 50.0))
+        return m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_FAILED
+
     def _set_mode(self, number: int) -> int:
         from pymavlink import mavutil
 
-        if number not in mavutil.mode_mapping_sub:
-            return mavutil.mavlink.MAV_RESULT_DENIED
+        m = mavutil.mavlink
+        if number not in mavutil.mode_mapping_sub and number != MODE_SURFTRAK:
+            return m.MAV_RESULT_DENIED
+        if number in (MODE_ALT_HOLD, MODE_SURFTRAK) and self.sim_time < self.config.prearm_s:
+            name = "ALT_HOLD" if number == MODE_ALT_HOLD else "SURFTRAK"
+            self._statustext(
+                m.MAV_SEVERITY_WARNING, f"Mode change failed: {name} need alt estimate"
+            )
+            return m.MAV_RESULT_FAILED
         with self._lock:
             self.custom_mode = number
         self._send_heartbeat()
@@ -600,12 +742,20 @@ class SimVehicle:
         from pymavlink import mavutil
 
         m = mavutil.mavlink
-        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        # ArduSub's flags (GCS_MAVLink_Sub::base_mode): stabilized and manual input always,
+        # guided in the autonomous modes, armed; 81 disarmed in MANUAL, as SITL sends
+        base = (
+            m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | m.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        )
+        if self.custom_mode in GUIDED_MODES:
+            base |= m.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             base |= m.MAV_MODE_FLAG_SAFETY_ARMED
         status = m.MAV_STATE_ACTIVE if self.armed else m.MAV_STATE_STANDBY
-        if self.armed and self.pilot_lost:
-            status = m.MAV_STATE_CRITICAL
+        if (self.armed and self.pilot_lost) or self.sim_time < self.config.prearm_s:
+            status = m.MAV_STATE_CRITICAL  # a failsafe, or its sensors not ready yet
         self._conn.mav.heartbeat_send(
             m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.custom_mode, status
         )
@@ -697,50 +847,71 @@ class SimVehicle:
         hpa = water_pressure_hpa(depth, self.config.specific_gravity)
         self._conn.mav.scaled_pressure_send(self._boot_ms(), hpa, 0.0, WATER_TEMP_CDEG)
 
-    def _inputs(self, now: float) -> tuple[float, float, float]:
-        """(yaw, pitch, surge) commands decoded from the held channels (neutral if stale)."""
-        if now - self._last_override > self.config.pilot_timeout_s:
-            self.channels = [PWM_NEUTRAL] * 8
-            if self.armed and not self.pilot_lost:
-                self.pilot_lost = True  # ArduSub's pilot-input failsafe, once per loss
-                if self._conn is not None and not self.link_cut:
-                    from pymavlink import mavutil
-
-                    self._statustext(mavutil.mavlink.MAV_SEVERITY_CRITICAL, "Lost manual control")
-        ch = self.channels
-        cfg = self.config.pwm
+    def _inputs(self, now: float) -> tuple[float, float | None, float, float]:
+        """(yaw rate °/s clockwise, pitch lean setpoint ° or None where the frame cannot pitch,
+        surge command, climb m/s) read from the held channels with ArduSub's laws
+        (:mod:`uivnav.deploy.ardusub`); the failsafes first."""
+        cfg = self.config
+        if now - self._last_override > cfg.override_time_s:
+            self.channels = [PWM_NEUTRAL] * 8  # RC_OVERRIDE_TIME: the override lapses
+        last_input = max(self._last_override, self._armed_at)  # arming restarts the timer
+        if self.armed and now - last_input > cfg.pilot_timeout_s and not self.pilot_lost:
+            self.pilot_lost = True  # ArduSub's pilot-input failsafe, once per loss
+            self._say_critical("Lost manual control")
+            if cfg.pilot_failsafe == "disarm":
+                self.failsafe = "pilot input"
+                self._set_armed(False)
+        if self.armed and self.gcs_seen and now - self._gcs_heartbeat_at > cfg.gcs_timeout_s:
+            self._say_critical("GCS Failsafe")
+            self.failsafe = "GCS"
+            self._set_armed(False)
+        ch, fw = self.channels, self.firmware
         return (
-            pwm_to_command(ch[ARDUSUB_CHANNELS["yaw"] - 1], "yaw", cfg),
-            pwm_to_command(ch[ARDUSUB_CHANNELS["pitch"] - 1], "pitch", cfg),
-            pwm_to_command(ch[ARDUSUB_CHANNELS["surge"] - 1], "surge", cfg),
+            fw.yaw_rate_dps(ch[ARDUSUB_CHANNELS["yaw"] - 1]),
+            fw.lean_deg(ch[ARDUSUB_CHANNELS["pitch"] - 1]) if fw.can_pitch else None,
+            pwm_to_command(ch[ARDUSUB_CHANNELS["surge"] - 1], "surge", cfg.pwm),
+            fw.climb_mps(ch[ARDUSUB_CHANNELS["heave"] - 1]),
         )
+
+    def _say_critical(self, text: str) -> None:
+        if self._conn is not None and not self.link_cut:
+            from pymavlink import mavutil
+
+            self._statustext(mavutil.mavlink.MAV_SEVERITY_CRITICAL, text)
 
     def _physics(self, dt: float, now: float) -> None:
         cfg = self.config
         vc = cfg.vehicle
         with self._lock:
-            yaw_c, pitch_c, surge_c = self._inputs(now)
+            yaw_rate, lean_deg, surge_c, climb = self._inputs(now)
             p = self.pose
             self.sim_time += dt
             if self.armed:
-                per = dt / vc.period_s
-                turn = yaw_c * math.radians(vc.actions.yaw_delta_deg) * per
-                max_turn = math.radians(vc.max_yaw_rate_dps) * dt  # the vehicle's yaw-rate limit
-                heading = (p.heading - float(np.clip(turn, -max_turn, max_turn))) % (2 * math.pi)
+                rate = float(np.clip(yaw_rate, -vc.max_yaw_rate_dps, vc.max_yaw_rate_dps))
+                heading = (p.heading - math.radians(rate) * dt) % (2 * math.pi)  # clockwise
                 lim = math.radians(vc.max_pitch_deg)
-                pitch = p.pitch + pitch_c * math.radians(vc.actions.pitch_delta_deg) * per
-                pitch = float(np.clip(pitch, -lim, lim))
-                turned = Pose(p.x, p.y, p.z, heading, pitch)
+                pitch = 0.0  # the standard frame stays level
+                if lean_deg is not None:  # the attitude controller follows the setpoint
+                    setpoint = float(np.clip(math.radians(lean_deg), -lim, lim))
+                    pitch = p.pitch + (setpoint - p.pitch) * min(1.0, dt / LEAN_TIME_CONSTANT_S)
                 target = min(5.0, max(0.0, vc.speed_mps * surge_c / cfg.pwm.surge_command))
                 dv = vc.surge_accel_mps2 * dt  # the surge-acceleration limit: no instant stop
                 speed = self.surge_speed = float(
                     np.clip(target, self.surge_speed - dv, self.surge_speed + dv)
                 )
-                if speed > 1e-6:
-                    res = step(self.site, turned, HOLD, replace(vc, speed_mps=speed, period_s=dt))
+                # the path: surge along the body axis plus heave, swept as one straight move
+                forward, up = speed * math.cos(pitch), speed * math.sin(pitch) + climb
+                path_speed = math.hypot(forward, up)
+                if path_speed > 1e-6:
+                    path = Pose(p.x, p.y, p.z, heading, math.atan2(up, forward))
+                    moved = replace(
+                        vc, speed_mps=path_speed, period_s=dt, max_pitch_deg=80.0, frame="heavy"
+                    )  # the path's sweep; the body's pitch is set after
+                    res = step(self.site, path, HOLD, moved)
+                    res = replace(res, pose=replace(res.pose, pitch=pitch))
                 else:
                     xyz = np.array([[p.x, p.y, p.z]])
-                    res = StepResult(turned, xyz, False, False)
+                    res = StepResult(Pose(p.x, p.y, p.z, heading, pitch), xyz, False, False)
                 self.pose = res.pose
                 self._accumulate(res, dt)
             else:
@@ -755,9 +926,10 @@ class SimVehicle:
                     "heading": self.pose.heading,
                     "pitch": self.pose.pitch,
                     "armed": self.armed,
-                    "yaw_c": yaw_c,
-                    "pitch_c": pitch_c,
+                    "yaw_rate_dps": yaw_rate,
+                    "lean_deg": lean_deg,
                     "surge_c": surge_c,
+                    "climb_mps": climb,
                 }
             )
 

@@ -58,6 +58,11 @@ class FrameSource(ABC):
         """True once a finite source has delivered its last frame."""
         return False
 
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Standing facts about the source worth one warning each (the loop says them)."""
+        return ()
+
     def __enter__(self) -> FrameSource:
         self.open()
         return self
@@ -329,7 +334,11 @@ class FolderSource(FrameSource):
 
 class RosImageSource(FrameSource):
     """Newest frame of a sensor_msgs/Image topic. Without a ``node`` it makes and spins its own
-    (for ``uivnav deploy --source ros2:/topic``)."""
+    (for ``uivnav deploy --source ros2:/topic``).
+
+    The source is pinned to the topic's first publisher (its GID): frames of any other
+    publisher on the topic — a second camera driver, a replayed bag, a stranger on the DDS
+    domain — are dropped and counted, and said once, so nobody else's frames steer."""
 
     name = "ros2"
 
@@ -340,6 +349,8 @@ class RosImageSource(FrameSource):
         self._lock = threading.Lock()
         self._latest: tuple[float, np.ndarray] | None = None
         self.error = ""
+        self._publisher: bytes | None = None
+        self.foreign_frames = 0
 
     def open(self) -> None:
         require_ros2()
@@ -350,7 +361,13 @@ class RosImageSource(FrameSource):
             self._node = self._own.node
         self._node.create_subscription(Image, self.topic, self._on_image, 1)
 
-    def _on_image(self, msg) -> None:
+    def _on_image(self, msg, info) -> None:
+        gid = bytes((info.get("publisher_gid") or {}).get("data", b"")) or None
+        if self._publisher is None:
+            self._publisher = gid
+        elif gid != self._publisher:
+            self.foreign_frames += 1
+            return
         try:
             rgb = image_to_rgb(msg)
         except UivnavError as exc:
@@ -362,6 +379,15 @@ class RosImageSource(FrameSource):
     def read(self) -> tuple[float, np.ndarray] | None:
         with self._lock:
             return self._latest
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        if not self.foreign_frames:
+            return ()
+        return (
+            f"ignoring frames of a second publisher on {self.topic}: the source is pinned to "
+            "its first publisher",
+        )
 
     def close(self) -> None:
         if self._own is not None:

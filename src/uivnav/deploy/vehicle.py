@@ -26,6 +26,8 @@ class VehicleStatus:
     ``attitude`` is (roll, pitch, yaw) in radians as the autopilot reports it (NED, yaw clockwise
     from north); ``position`` is local NED (north, east, down) metres where reported.
     ``foreign_rc`` is non-empty while someone else's RC override is in effect (what differs).
+    ``link_warnings`` are standing facts about the link worth one warning each (foreign
+    senders ignored, signatures refused); ``foreign_packets`` counts what the link dropped.
     """
 
     connected: bool = False
@@ -36,6 +38,8 @@ class VehicleStatus:
     position: tuple[float, float, float] | None = None
     message: str = ""
     foreign_rc: str = ""
+    link_warnings: tuple[str, ...] = ()
+    foreign_packets: int = 0
 
 
 class VehicleInterface(ABC):
@@ -71,8 +75,10 @@ class VehicleInterface(ABC):
     @abstractmethod
     def status(self) -> VehicleStatus: ...
 
-    def send_action(self, action: Action, config: PwmConfig) -> PwmCommand:
-        """Apply the PWM law to ``action`` and send it; returns what was sent."""
+    def send_action(self, action: Action, config: PwmConfig, period_s: float) -> PwmCommand:
+        """Realize ``action`` for one control period of ``period_s``; returns the PWM sent
+        first. Here the paper's PWM law, held; a vehicle whose firmware reads the channels
+        otherwise (ArduSub's yaw rate) overrides it."""
         pwm = action_to_pwm(action, config)
         self.send_pwm(pwm)
         return pwm

@@ -16,7 +16,8 @@ limits, stopping rules and metrics for all) in a worker process. ``run_benchmark
   ``runs/SITE__METHOD__sSEED.npz`` (poses, path, actions, surge, curve).
 
 Everything is written to a temporary folder beside ``out`` and moved into place at the end, so
-a folder that exists is complete.
+a folder that exists is complete. The temporary folder names its owner (host and process id)
+while the run lasts; the next run removes those whose owner is gone (a killed run's).
 
 The survey protocol (docs/design.md): every method flies one distance budget of ground track —
 BCD's plan is cut at it, and ``bcd-full`` (BCD's whole plan) is a reference row beside it — and a
@@ -37,6 +38,7 @@ import importlib
 import json
 import math
 import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uivnav.errors import UivnavError, require_positive
+from uivnav.errors import UivnavError, require_budget
 from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
 from uivnav.files import atomic_folder
 from uivnav.parallel.tasks import RayConfig
@@ -277,7 +279,7 @@ class BenchmarkConfig:
         if not isinstance(self.seeds, int) or not 1 <= self.seeds <= 1000:
             raise UivnavError(f"seeds must be an integer in 1..1000, got {self.seeds!r}")
         if self.budget_m is not None:
-            require_positive(self.budget_m, "budget_m", "metres")
+            require_budget(self.budget_m)
         if not isinstance(self.workers, int) or not 1 <= self.workers <= 64:
             raise UivnavError(f"workers must be an integer in 1..64, got {self.workers!r}")
         if not self.usable_range_m > 0:
@@ -391,6 +393,44 @@ def _check_out(out: Path) -> None:
                 f"output folder {str(out)!r} is not empty and holds no benchmark results; "
                 "choose another --out"
             )
+
+
+OWNER_FILE = ".owner"  # in a benchmark's temporary folder: "HOST PID" of the run building it
+
+
+def _remove_stale(out: Path) -> None:
+    """Remove the temporary folders that killed runs left beside ``out`` (their owner file
+    names a process of this host that is gone; other folders stay), and say so in one line."""
+    import glob
+    import shutil
+    import sys
+
+    removed = []
+    for tmp in sorted(out.parent.glob(glob.escape(f".{out.name}.tmp-") + "*")):
+        try:
+            host, pid = (tmp / OWNER_FILE).read_text().split()
+            gone = host == socket.gethostname() and int(pid) > 0 and not _alive(int(pid))
+        except (OSError, ValueError):
+            continue  # another kind's folder, or a run that is just starting
+        if gone:
+            shutil.rmtree(tmp, ignore_errors=True)
+            removed.append(tmp.name)
+    if removed:
+        print(
+            f"removed {len(removed)} folder(s) that killed benchmark runs left beside {out}: "
+            f"{', '.join(removed)}",
+            file=sys.stderr,
+        )
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 # --- running ------------------------------------------------------------------------------------
@@ -558,7 +598,10 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
     specs = _resolve_methods(cfg)
     out = Path(cfg.out)
     _check_out(out)
+    _remove_stale(out)
     with atomic_folder(out, replace=True) as tmp:
+        owner = tmp / OWNER_FILE
+        owner.write_text(f"{socket.gethostname()} {os.getpid()}")
         results = _run_all(_tasks(cfg, sites, specs), cfg.workers, cfg.progress, cfg.ray)
         order = {s.name: i for i, (s, _) in enumerate(sites)}
         rank = {s.name: i for i, s in enumerate(specs)}
@@ -568,6 +611,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
         rows = [r["row"] for r in results]
         summary = summarise(rows, sites, specs, cfg)
         _write(tmp, results, rows, summary, sites, specs, cfg)
+        owner.unlink()  # not part of the result
     return summary
 
 

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_seed
 from uivnav.evaluate.stages import Stage, run_stages
 from uivnav.files import atomic_folder, write_text
 from uivnav.parallel.cpu import native_bf16
@@ -53,6 +53,7 @@ PERCEPTION_STAGES = (
 # pillar 0.5 m away read at 2 m costs more than the seabed 15 m away read at 16.5 m)
 OBSTACLE_RECIPE = {"depth_loss": "log-berhu", "obstacle_weight": 2.0, "augment": False}
 FINE_TUNE_LR = 3e-4  # the policy's learning rate with policy_init (from scratch: 1e-3)
+REPRODUCE_SEED_MAX = 2**31 - 1  # its stages seed torch with seed + 1000 … seed + 4000
 # manifest data_sizes and validation
 PERCEPTION_SIZES = ("depth_and_seg_oyster_frames", "seg_rock_frames", "obstacle_depth_frames")
 PERCEPTION_FIGURES = ("depth", "seg_oyster", "seg_rock", "obstacle_depth")
@@ -183,6 +184,7 @@ class ReproduceConfig:
     sizes: Profile = field(init=False)
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=REPRODUCE_SEED_MAX)
         if self.profile not in PROFILES:
             raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
         if self.device not in ("cpu", "cuda"):

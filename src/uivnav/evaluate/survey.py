@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from uivnav.errors import UivnavError, require_positive
+from uivnav.errors import UivnavError, require_budget, require_seed
 from uivnav.files import write_text
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.world import SiteMap, load_site
@@ -45,7 +45,8 @@ class SurveyConfig:
         if self.video is not None and Path(self.video).suffix.lower() not in VIDEO_SUFFIXES:
             raise UivnavError(f"video must end in one of {VIDEO_SUFFIXES}, got {self.video!r}")
         if self.budget_m is not None:
-            require_positive(self.budget_m, "budget_m", "metres")
+            require_budget(self.budget_m)
+        require_seed(self.seed)
         if not 1 <= self.fps <= 60:
             raise UivnavError(f"fps must be in 1..60, got {self.fps}")
 

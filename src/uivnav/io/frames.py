@@ -3,10 +3,11 @@ appended crash-safe.
 
 Columns as ``uivnav dataset`` writes them: :data:`COLUMNS` (id, world, seeds, pose, altitude,
 water parameters, image size, depth range); other tools may write fewer (``frame_id`` is the only
-one required). Every value is checked on reading: a bad frame id, a non-integer seed or size, a
-non-numeric or non-finite pose is a one-line UivnavError naming the file, row and column. Rows
-are appended under a lock in one write; a crash can leave only a torn last line, which readers
-skip and the next append cuts off.
+one always required; a reader names the others it needs). Every value is checked on reading: a
+missing column, a bad or repeated frame id, a non-integer seed or size, a non-numeric or
+non-finite pose is a one-line UivnavError naming the file, and the row and column. Rows are
+appended under a lock in one write, never with a frame id the file already has; a crash can
+leave only a torn last line, which readers skip and the next append cuts off.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ SIZE_COLUMNS = ("width", "height")  # positive integers (pixels)
 FLOAT_COLUMNS = (*POSE_COLUMNS, *WATER_COLUMNS[1:], "max_range_m")  # finite; may be empty
 DR_PREFIX = "dr_"  # optional domain-randomization parameters (finite numbers), after COLUMNS
 NEAR_COLUMN = "near_obstacle"  # optional, 0/1: the pose was moved to face an obstacle
+IMAGE_COLUMNS = ("world", "width", "height")  # what reading a frame's images needs
 MAX_SIZE_PX = 65535
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -97,12 +99,13 @@ def _floats(path: Path, col: str, values, positive: bool = False) -> np.ndarray:
     return out
 
 
-def read_frames(root: str | Path, integer_ids: bool = False):
+def read_frames(root: str | Path, integer_ids: bool = False, need: Sequence[str] = ()):
     """``frames.csv`` of a dataset folder as a validated pandas DataFrame, file order.
 
     ``frame_id`` is a str column (``int64`` with ``integer_ids``, which then requires all-digit
-    ids); seeds, indices and sizes are ``int64``; pose, water and range columns ``float64``
-    (NaN where empty); the rest str. A torn last line is skipped.
+    ids), one row a frame; seeds, indices and sizes are ``int64``; pose, water and range columns
+    ``float64`` (NaN where empty); the rest str. ``need``: the columns the caller reads besides
+    ``frame_id`` (e.g. :data:`IMAGE_COLUMNS`). A torn last line is skipped.
     """
     import pandas as pd
 
@@ -121,14 +124,39 @@ def read_frames(root: str | Path, integer_ids: bool = False):
     if not lines:
         raise UivnavError(f"{path} is empty (no header line)")
     header, rows = lines[0], lines[1:]
-    if "frame_id" not in header:
-        raise UivnavError(f"{path} has no frame_id column")
+    missing = [c for c in dict.fromkeys(("frame_id", *need)) if c not in header]
+    if missing:
+        plural = "s" if len(missing) > 1 else ""
+        raise UivnavError(f"{path} has no {', '.join(missing)} column{plural}")
     if len(set(header)) != len(header):
         raise UivnavError(f"{path} repeats a column name in its header {header}")
     for i, row in enumerate(rows):
         if len(row) != len(header):
             raise UivnavError(f"{path} row {i + 1} has {len(row)} fields, the header {len(header)}")
     return _typed(path, pd.DataFrame(rows or None, columns=header, dtype=str), integer_ids)
+
+
+def _frame_key(fid: str):
+    """What names a frame's images: ``7``, ``07`` and ``000007`` are one frame."""
+    return int(fid) if fid.isascii() and fid.isdigit() else fid
+
+
+def _repeated(path: Path, ids: Sequence[str]) -> UivnavError | None:
+    """The error for the first frame of ``ids`` (rows 1, 2, …) listed twice, or None."""
+    rows: dict = {}
+    for i, fid in enumerate(ids):
+        rows.setdefault(_frame_key(fid), []).append(i + 1)
+    first = min((r for r in rows.values() if len(r) > 1), key=lambda r: r[1], default=None)
+    if first is None:
+        return None
+    spelled = list(dict.fromkeys(ids[r - 1] for r in first))
+    also = f" (as {', '.join(map(repr, spelled))})" if len(spelled) > 1 else ""
+    times = "twice" if len(first) == 2 else f"{len(first)} times"
+    numbers = ", ".join(map(str, first[:-1])) + f" and {first[-1]}"
+    return UivnavError(
+        f"{path} rows {numbers}, column frame_id: frame {spelled[0]!r} is listed {times}{also}; "
+        "a frame has one row"
+    )
 
 
 def _typed(path: Path, df, integer_ids: bool):
@@ -138,6 +166,9 @@ def _typed(path: Path, df, integer_ids: bool):
         problem = frame_id_problem(fid)
         if problem or (integer_ids and not fid.isdigit()):
             raise _bad(path, i, "frame_id", fid, "a valid frame id" if problem else "an integer")
+    repeated = _repeated(path, list(ids))
+    if repeated:
+        raise repeated
     if integer_ids:
         df["frame_id"] = _integers(path, "frame_id", ids)
     for col in INT_COLUMNS + SIZE_COLUMNS:
@@ -195,8 +226,10 @@ def append_frames(root: str | Path, rows: Sequence[dict]) -> None:
             raise UivnavError(f"cannot append to {exc}") from None
         return header, out
 
-    def encode(first: bytes) -> bytes:
+    def encode(first: bytes) -> bytes:  # under the lock: the file's rows are final
         header, out = checked if first == seen else cells(first)
+        if first:
+            _refuse_listed(path, header, [c[header.index("frame_id")] for c in out])
         lines = [] if first else [",".join(header)]
         return ("\n".join(lines + [",".join(c) for c in out]) + "\n").encode("utf-8")
 
@@ -208,6 +241,31 @@ def append_frames(root: str | Path, rows: Sequence[dict]) -> None:
     checked = cells(seen)  # before the file is opened: a refused row creates nothing
     if rows:
         append_locked(path, encode, drop_torn=True)
+
+
+def _refuse_listed(path: Path, header: list[str], new: list[str]) -> None:
+    """A UivnavError when ``path`` already lists a frame of ``new`` (two writers that took the
+    same next id, or a rerun appending what it wrote before)."""
+    col = header.index("frame_id")
+    with open(path, "rb") as f:
+        data = f.read()
+    text = data.decode("utf-8", "replace")
+    if b'"' in data:  # quoted cells: parse them as the reader does
+        try:
+            cells = [r for r in csv.reader(io.StringIO(text, newline="")) if r][1:]
+        except csv.Error as exc:
+            raise UivnavError(f"{path} is not a valid frames table ({exc})") from None
+    else:  # as uivnav writes it: no quotes, the id is the col-th cell
+        lines = (line.rstrip("\r") for line in text.split("\n")[1:])
+        cells = [line.split(",", col + 1) for line in lines if line]
+    wanted = {_frame_key(fid): fid for fid in new}
+    for row, values in enumerate(cells, 1):
+        if len(values) > col and _frame_key(values[col]) in wanted:
+            fid = wanted[_frame_key(values[col])]
+            raise UivnavError(
+                f"cannot append frame {fid!r} to {path}: row {row} lists it already; a frame has "
+                "one row"
+            )
 
 
 def next_frame_id(root: str | Path) -> int:

@@ -237,11 +237,13 @@ class Expert:
         *,
         speed_mps: float | None = None,
         turning: int | None = None,
+        steered_pitch_rad: float | None = None,
     ) -> Decision:
         """Score every yaw candidate and choose yaw and pitch classes and the surge (see the
         module docstring). ``speed_mps``: the vehicle's forward speed now (None: cruise, the
         worst case); ``turning``: the previous decision's ``turning`` (a turn in place goes on
-        the same way until the way ahead is clear)."""
+        the same way until the way ahead is clear); ``steered_pitch_rad``: the pitch the
+        classes change, where it is not the body's (the standard frame's path angle)."""
         depth = np.asarray(depth, dtype=np.float64)
         seg = np.asarray(seg)
         if depth.ndim != 2 or seg.shape != depth.shape:
@@ -272,6 +274,7 @@ class Expert:
             if pitch_rad is not None
             else math.asin(float(np.clip(up[2], -1.0, 1.0))) + math.radians(cam.tilt_down_deg)
         )
+        steered = pitch if steered_pitch_rad is None else float(steered_pitch_rad)
         up_h = pts @ up
         altitude = float(np.median(-up_h[ground])) if ground.sum() >= MIN_GROUND_POINTS else None
 
@@ -304,7 +307,7 @@ class Expert:
                     obstacle_counts[c] = int(near.any(axis=0).sum())
         yaw, reason = self._choose_yaw(scores, blocked, obstacle_counts)
         if not cfg.confined:
-            pitch_class = self._choose_pitch(altitude, pitch, blocked[yaw] < cfg.danger_m)
+            pitch_class = self._choose_pitch(altitude, steered, blocked[yaw] < cfg.danger_m)
             return Decision(Action(yaw, pitch_class), scores, blocked, altitude, pitch, reason)
         # confined water: the clearance along each class's bearing sets the surge
         walls = plane[obstacle]
@@ -317,7 +320,7 @@ class Expert:
             surge = next((s for s in SURGES if self._fits(u0, s, clear[yaw])), None)
             turning = None
         if surge is not None:
-            pitch_class = self._choose_pitch(altitude, pitch, blocked[yaw] < cfg.danger_m)
+            pitch_class = self._choose_pitch(altitude, steered, blocked[yaw] < cfg.danger_m)
             if surge < 1.0:
                 reason += f"; slow ({clear[yaw]:.1f} m clear)"
             action = Action(yaw, pitch_class, surge)
@@ -325,7 +328,7 @@ class Expert:
         if turning is None:  # a new turn in place, or one handed back and met again at once
             turning = prev if prev is not None else self._free_side(walls, cam.max_range_m)
         yaw = N_CLASSES - 1 if turning > 0 else 0
-        pitch_class = self._choose_pitch(altitude, pitch, False)
+        pitch_class = self._choose_pitch(altitude, steered, False)
         side = "left" if turning > 0 else "right"
         reason = f"{straight:.1f} m clear ahead: stop and turn {side} in place"
         action = Action(yaw, pitch_class, 0.0)
@@ -480,7 +483,12 @@ class ExpertController:
             seen = self._memory.observe(obs.depth, seg, obs.attitude)
             seg = np.where(seen, 0, seg).astype(seg.dtype)
         decision = self._expert.decide(
-            obs.depth, seg, obs.pose.pitch, speed_mps=obs.pose.surge_mps, turning=self._turning
+            obs.depth,
+            seg,
+            obs.pose.pitch,
+            speed_mps=obs.pose.surge_mps,
+            turning=self._turning,
+            steered_pitch_rad=obs.pose.steered_pitch,
         )
         self._turning = decision.turning
         return decision

@@ -9,12 +9,21 @@ served by index as PNGs; the page prefetches the next ones so a new frame shows 
 API: ``GET /api/state?annotator=`` (frames, the annotator's labels, progress, resume index),
 ``GET /api/frames/{i}/{ir|rgb}.png``, ``POST /api/label``, ``POST /api/undo``. A corrupt image is
 answered with HTTP 422 and a message, recorded in ``problems``; the server keeps running.
+
+Served on a socket, the app answers only requests whose Host header names this server (against
+DNS rebinding, where a foreign page's name resolves to 127.0.0.1): the localhost names, the
+address listened on and ``--allow-host`` names; listening on every interface (0.0.0.0, ::)
+also allows any IP address and this machine's host name. A request body over
+``max_body_bytes`` is answered with HTTP 413, counted as it arrives. A dataset's ``ir/`` is
+used only when its stamp (:func:`uivnav.io.layout.ir_folder_problem`) matches frames.csv.
 """
 
 from __future__ import annotations
 
 import getpass
 import io
+import ipaddress
+import re
 import socket
 import threading
 from dataclasses import dataclass, field
@@ -31,6 +40,8 @@ from pydantic import BaseModel, Field
 
 from uivnav.actions import N_CLASSES, ActionTable
 from uivnav.errors import UivnavError
+from uivnav.io.frames import read_frames
+from uivnav.io.layout import ir_folder_problem
 from uivnav.label.frames import Dataset, load_ir, load_rgb, open_dataset
 from uivnav.label.labels import (
     EXPERT_ANNOTATOR,
@@ -38,9 +49,13 @@ from uivnav.label.labels import (
     LabelStore,
     check_annotator,
 )
-from uivnav.perception.ir import DEFAULT_CMAP
+from uivnav.perception.ir import DEFAULT_CMAP, colormap_lut
 
 STATIC = Path(__file__).with_name("static")
+LOCAL_HOSTS = ("localhost", "127.0.0.1", "::1")
+ANY_ADDRESS = ("0.0.0.0", "::", "")  # listening on every interface
+IR_CMAPS = ("plasma", "viridis", "inferno", "magma", "turbo")  # colormaps without grey
+_HOST_NAME_RE = re.compile(r"[a-z0-9_.:-]+")
 ClassId = Annotated[int, Field(ge=0, le=N_CLASSES - 1, strict=True)]
 
 # Headless Chromium as root on a closed network (no background connections, no sandbox).
@@ -86,8 +101,12 @@ class LabelServerConfig:
 
     dataset: Path  # the dataset folder
     annotator: str = field(default_factory=default_annotator)
-    host: str = "127.0.0.1"  # address to listen on
+    host: str = "127.0.0.1"  # address to listen on (0.0.0.0: every interface)
     port: int = 8765  # port (0: any free port)
+    # a further host name the page may be opened by (the request's Host header); the
+    # localhost names and the address listened on are always allowed
+    allow_host: tuple[str, ...] = ()
+    max_body_bytes: int = 1 << 20  # largest request body, bytes (larger: HTTP 413)
     prefetch: int = 8  # frames the page loads ahead
     max_depth_m: float | None = None  # IR depth scale; None: frames.csv max_range_m, else 20 m
     cmap: str = DEFAULT_CMAP  # IR colormap
@@ -106,6 +125,111 @@ class LabelServerConfig:
             raise UivnavError(f"prefetch must be in 0..64 frames, got {self.prefetch}")
         if self.max_depth_m is not None and not self.max_depth_m > 0:
             raise UivnavError(f"max_depth_m must be positive, got {self.max_depth_m}")
+        size = self.max_body_bytes
+        if isinstance(size, bool) or not isinstance(size, int) or not 1024 <= size <= 1 << 30:
+            raise UivnavError(f"max_body_bytes must be in 1024..{1 << 30} bytes, got {size!r}")
+        if isinstance(self.allow_host, str):
+            raise UivnavError(f"allow_host must be a tuple of names, got {self.allow_host!r}")
+        object.__setattr__(self, "allow_host", tuple(map(_allowed_name, self.allow_host)))
+        check_cmap(self.cmap)
+
+
+def _allowed_name(value) -> str:
+    """An ``allow_host`` entry as :func:`host_name` gives it, or a UivnavError quoting it."""
+    name = host_name(value) if isinstance(value, str) else None
+    if name is None or not _HOST_NAME_RE.fullmatch(name):
+        raise UivnavError(f"allow_host {value!r} is not a host name or IP address")
+    return name
+
+
+def check_cmap(cmap: str) -> None:
+    """Refuse an unknown colormap, or one with grey entries, before the server starts (the
+    IR of every frame would fail)."""
+    from matplotlib import colormaps
+
+    if cmap not in colormaps:
+        raise UivnavError(f"unknown matplotlib colormap {cmap!r}; use e.g. {', '.join(IR_CMAPS)}")
+    colormap_lut(cmap)
+
+
+def host_name(header: str | None) -> str | None:
+    """The host of a Host header without port, brackets, case or trailing dot; None when it
+    is missing or malformed."""
+    h = (header or "").strip().lower()
+    if h.startswith("["):
+        name, bracket, port = h[1:].partition("]")
+        if not bracket:
+            return None
+    elif h.count(":") > 1:  # a bare IPv6 address
+        name, port = h, ""
+    else:
+        name, colon, port = h.partition(":")
+        port = colon + port
+    if port and not re.fullmatch(r":\d*", port):
+        return None
+    return name.rstrip(".") or None
+
+
+class HostGuard:
+    """ASGI middleware: HTTP 400 for a request whose Host header names no allowed host.
+
+    Allowed: :data:`LOCAL_HOSTS`, the address listened on and ``config.allow_host``, with any
+    port (an SSH tunnel's local port differs); listening on :data:`ANY_ADDRESS`, also any IP
+    address (an address, unlike a name, cannot be rebound to this server) and this machine's
+    host name and fully qualified name.
+    """
+
+    def __init__(self, app, config: LabelServerConfig) -> None:
+        self.app = app
+        self.any_ip = config.host in ANY_ADDRESS
+        names = {*LOCAL_HOSTS, host_name(config.host), *config.allow_host}
+        if self.any_ip:
+            names |= {host_name(socket.gethostname()), host_name(socket.getfqdn())}
+        self.names = frozenset(names - {None})
+
+    def allowed(self, name: str | None) -> bool:
+        if name in self.names:
+            return True
+        if not self.any_ip or name is None:
+            return False
+        try:
+            ipaddress.ip_address(name)
+        except ValueError:
+            return False
+        return True
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http":
+            hosts = [v.decode("latin-1") for k, v in scope["headers"] if k.lower() == b"host"]
+            raw = hosts[0] if len(hosts) == 1 else ""
+            name = host_name(raw)
+            if not self.allowed(name):
+                if not raw:
+                    msg = "the request needs one Host header"
+                elif name is None:
+                    msg = f"Host header {raw!r} is malformed"
+                else:
+                    msg = (
+                        f"host {raw!r} is not allowed (a guard against DNS rebinding); if you "
+                        f"opened the page by that name, restart `uivnav label` with "
+                        f"--allow-host {name}"
+                    )
+                await JSONResponse({"detail": msg}, status_code=400)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def check_ir_folder(root: Path) -> None:
+    """Refuse a dataset whose ``ir/`` is not the finished IR of every frame of frames.csv (an
+    interrupted or older ``uivnav ir``, or frames added since): the GUI would show it."""
+    if not (root / "ir").is_dir():
+        return
+    problem = ir_folder_problem(root / "ir", read_frames(root)["frame_id"])
+    if problem:
+        raise UivnavError(
+            f"{problem}: rebuild it with `uivnav ir --dataset {root}` (and the nets that made "
+            "it), or remove it to label the IR of depth/ and seg/"
+        )
 
 
 class LabelSession:
@@ -113,6 +237,7 @@ class LabelSession:
 
     def __init__(self, config: LabelServerConfig) -> None:
         self.config = config
+        check_ir_folder(config.dataset)
         self.dataset: Dataset = open_dataset(config.dataset, need=("ir",))
         self.store = LabelStore(self.dataset.root / LABELS_FILE)
         self.index = {fid: i for i, fid in enumerate(self.dataset.frame_ids)}
@@ -183,9 +308,15 @@ class LabelSession:
 
 
 def create_app(config: LabelServerConfig):
-    """The FastAPI app for one dataset (opening it raises UivnavError on a bad folder)."""
+    """The FastAPI app for one dataset (opening it raises UivnavError on a bad folder), with
+    its body limit; :func:`serve` and :class:`BackgroundServer` put it behind a HostGuard."""
     session = LabelSession(config)
-    app = FastAPI(title="UIVNav labeller", docs_url=None, redoc_url=None)
+    app = FastAPI(
+        title="UIVNav labeller",
+        docs_url=None,
+        redoc_url=None,
+        max_body_size=config.max_body_bytes,
+    )
     app.state.session = session
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
@@ -276,17 +407,22 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _uvicorn(app, config: LabelServerConfig):
+    """The uvicorn server of ``app``, behind its :class:`HostGuard`."""
+    import uvicorn
+
+    return uvicorn.Server(uvicorn.Config(HostGuard(app, config), log_level="warning"))
+
+
 class BackgroundServer:
     """The labeller in a thread (tests, screenshots): ``with BackgroundServer(cfg) as srv:``."""
 
     def __init__(self, config: LabelServerConfig) -> None:
-        import uvicorn
-
         self.app = create_app(config)
         self.sock = bind(config.host, config.port)
         host, port = self.sock.getsockname()[:2]
         self.url = f"http://{host}:{port}/"
-        self._server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning"))
+        self._server = _uvicorn(self.app, config)
         self._thread = threading.Thread(
             target=self._server.run, kwargs={"sockets": [self.sock]}, daemon=True
         )
@@ -310,8 +446,6 @@ class BackgroundServer:
 
 def serve(config: LabelServerConfig) -> None:
     """Open the dataset, bind the port and serve until Ctrl+C."""
-    import uvicorn
-
     app = create_app(config)
     sock = bind(config.host, config.port)
     host, port = sock.getsockname()[:2]
@@ -327,7 +461,7 @@ def serve(config: LabelServerConfig) -> None:
     for problem in session.problems()[:10]:
         print(f"  skipped: {problem}", flush=True)
     try:
-        uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
+        _uvicorn(app, config).run(sockets=[sock])
     finally:
         sock.close()
 

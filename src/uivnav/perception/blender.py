@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_seed
 from uivnav.files import atomic_folder
 from uivnav.io.frames import append_frames
 from uivnav.io.images import read_rgb
@@ -39,6 +39,7 @@ SAND, OOI, OBSTACLE = 0, 1, 2
 WATER = -1  # the water volume: rays pass through it
 WATER_DEPTH_M = 10.0
 WATER_HALF_M = 45.0
+BLENDER_SEED_MAX = 2**21 - 1  # Cycles' seed, seed × 1000 + scene, is a 32-bit int
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class BlenderConfig:
     progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=BLENDER_SEED_MAX)
         if not (1 <= self.scenes <= 1000 and 1 <= self.frames <= 10000):
             raise UivnavError(
                 f"scenes must be 1..1000 and frames 1..10000, got {self.scenes} and {self.frames}"

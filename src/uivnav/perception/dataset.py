@@ -7,21 +7,30 @@ are written atomically before their row is appended, so a crash leaves at most a
 line, which the next append drops; rerunning
 the same command continues where it stopped and produces the same frames (site ``i`` and
 frame ``j`` draw from ``default_rng([seed, i, 101])`` and ``default_rng([seed, i, 202, j])``).
+``dataset.json`` holds the settings a folder was started with: a rerun with more sites, tanks or
+frames extends it, one with other settings or fewer is refused before anything is written.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from uivnav.errors import UivnavError, require_positive
-from uivnav.files import save_png
-from uivnav.io.frames import FRAMES_CSV, WATER_FIELDS, append_frames, read_frames
+from uivnav.errors import UivnavError, require_positive, require_seed
+from uivnav.files import save_png, write_text
+from uivnav.io.frames import (
+    FRAMES_CSV,
+    IMAGE_COLUMNS,
+    WATER_FIELDS,
+    append_frames,
+    read_frames,
+)
 from uivnav.io.images import read_depth, read_rgb, read_seg
 from uivnav.io.layout import frame_path, make_folders, write_frame
 from uivnav.io.sitemap import OBSTACLE
@@ -67,6 +76,7 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         from uivnav.sim.world import OOI_KINDS
 
+        require_seed(self.seed)
         if not isinstance(self.randomize, bool):
             raise UivnavError(f"randomize must be true or false, got {self.randomize!r}")
         share = self.randomize_share
@@ -129,7 +139,7 @@ class FrameDataset:
             raise UivnavError(f"task must be 'depth' or 'seg', got {task!r}")
         self.root = Path(root)
         self.task = task
-        df = read_frames(self.root, integer_ids=True) if frames is None else frames
+        df = read_frames(self.root, True, IMAGE_COLUMNS) if frames is None else frames
         if ooi is not None:
             if "ooi" not in df.columns:
                 raise UivnavError(f"{self.root / FRAMES_CSV} has no 'ooi' column to filter by")
@@ -276,21 +286,72 @@ def survey_trajectory(site, cfg: DatasetConfig, rng: np.random.Generator, n: int
     return poses
 
 
+STAMP = "dataset.json"  # the settings a dataset folder's frames were rendered with
+EXTENT = ("out", "sites", "tanks", "frames", "progress", "ray")  # a rerun may change these
+
+
+def _settings(cfg: DatasetConfig) -> dict:
+    """What a folder's frames depend on besides how many there are, as JSON reads it back.
+    A randomized site's pillars are placed along all its frames, so there ``frames`` too."""
+    keep = [
+        f.name
+        for f in fields(cfg)
+        if f.name not in EXTENT or (cfg.randomize and f.name == "frames")
+    ]
+    return json.loads(json.dumps({name: getattr(cfg, name) for name in keep}))
+
+
+def _check_stamp(root: Path, cfg: DatasetConfig) -> None:
+    """A UivnavError naming the first setting in which ``root``'s stamp differs from ``cfg``
+    (settings the stamp lacks are not checked)."""
+    path = root / STAMP
+    if not path.is_file():
+        return
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UivnavError(f"cannot read {path} ({exc}); use a new --out") from None
+    stamped = doc.get("settings") if isinstance(doc, dict) else None
+    if not isinstance(stamped, dict):
+        raise UivnavError(f"{path} is not a dataset stamp; use a new --out")
+    mine = _settings(cfg)
+    for key, value in stamped.items():
+        if key in mine and mine[key] != value:
+            raise UivnavError(
+                f"{root} holds frames of another run: {key} {value!r} there, {mine[key]!r} "
+                f"here; use a new --out for these settings (or the folder's {key})"
+            )
+
+
 def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
     """Frames already written per site index, and the next free frame id (for resuming).
 
-    Rows of earlier runs must come from the same seed, OOI kind and image size (rows that other
-    tools appended carry site_index −1 and are not checked)."""
+    The folder must hold frames of the same settings (its stamp; each row's site, OOI kind and
+    image size) and no more sites or frames a site than ``cfg`` asks for; rows that other tools
+    appended carry site_index −1 and are not checked. Reads only."""
+    _check_stamp(root, cfg)
     if not (root / FRAMES_CSV).exists():
         return {}, 0
     df = read_frames(root, integer_ids=True)
     if len(df) == 0:
         return {}, 0
-    if "site_index" not in df.columns:
+    missing = [c for c in ("site_index", "ooi", *IMAGE_COLUMNS) if c not in df.columns]
+    if missing:
         raise UivnavError(
-            f"{root / FRAMES_CSV} was not written by `uivnav dataset`; use a new --out"
+            f"{root / FRAMES_CSV} was not written by `uivnav dataset` (no {', '.join(missing)}); "
+            "use a new --out"
         )
     ours = df[df["site_index"] >= 0]
+    counts = {int(k): int(v) for k, v in ours.groupby("site_index").size().items()}
+    beyond = bool(counts) and max(counts) >= cfg.sites + cfg.tanks
+    most = max(counts.values(), default=0)
+    if beyond or most > cfg.frames:
+        what = "sites" if beyond else f"frames a site ({most})"
+        raise UivnavError(
+            f"{root} already holds more {what} than this run asks for (--sites {cfg.sites}, "
+            f"--tanks {cfg.tanks}, --frames {cfg.frames}): nothing written; a smaller dataset "
+            "needs a new --out"
+        )
     for row in ours.itertuples():
         expected = (_site_name(cfg, int(row.site_index)), cfg.ooi, cfg.width, cfg.height)
         got = (row.world, row.ooi, int(row.width), int(row.height))
@@ -300,7 +361,6 @@ def _frames_done(root: Path, cfg: DatasetConfig) -> tuple[dict[int, int], int]:
                 f"{got[1]}, {got[2]}×{got[3]} px; this run: {expected[0]}, {cfg.ooi}, "
                 f"{cfg.width}×{cfg.height} px); use another --out or the same options"
             )
-    counts = {int(k): int(v) for k, v in ours.groupby("site_index").size().items()}
     return counts, int(df["frame_id"].max()) + 1
 
 
@@ -499,15 +559,18 @@ def _randomized_frame(renderer, pose, cfg: DatasetConfig, i: int, j: int):
 
 def make_dataset(cfg: DatasetConfig) -> Path:
     """Render ``(cfg.sites + cfg.tanks) × cfg.frames`` frames into ``cfg.out``; resumes an
-    interrupted run. Each unfinished site is one task (in this process, or a Ray task with
-    ``cfg.ray``); sites are written in order, so the files do not depend on where they were
-    rendered. A site that fails twice is named in the error, after the others are written."""
+    interrupted run, and extends a finished one with more sites, tanks or frames a site. Each
+    unfinished site is one task (in this process, or a Ray task with ``cfg.ray``); sites are
+    written in order, so the files do not depend on where they were rendered. A site that fails
+    twice is named in the error, after the others are written."""
     from uivnav.parallel.tasks import connect, failure_report, run_tasks
 
     if cfg.ray is not None:
         connect(cfg.ray)  # a bad address or a missing Ray fails before anything is written
+    done, next_id = _frames_done(Path(cfg.out), cfg)
     root = make_folders(cfg.out)
-    done, next_id = _frames_done(root, cfg)
+    if not done and not (root / STAMP).is_file():  # a folder of older runs stays unstamped
+        write_text(root / STAMP, json.dumps({"settings": _settings(cfg)}, indent=2) + "\n")
     todo = [i for i in range(cfg.sites + cfg.tanks) if done.get(i, 0) < cfg.frames]
     jobs = [(cfg, i, done.get(i, 0)) for i in todo]
     failed = []
@@ -544,12 +607,17 @@ def write_ir(
     cmap: str | None = None,
     progress: bool = True,
 ) -> Path:
-    """Write ``root/subdir/`` with the SegDepth IR of every frame.
+    """Write ``root/subdir/`` with the SegDepth IR of every frame, and last its stamp.
 
     ``perception`` (a :class:`uivnav.perception.infer.Perception`) builds it from the RGB frames;
     None uses the ground-truth depth and seg. ``max_depth_m``/``cmap`` default to the
-    perception source's (ground truth: the dataset's max range and the default colormap).
+    perception source's (ground truth: the dataset's max range and the default colormap). The
+    folder is built beside and replaces the old one whole (every frame rendered again), so a
+    failed run leaves the old folder, and a stale one (the dataset grew) is rebuilt.
     """
+    from uivnav.files import atomic_folder
+    from uivnav.io.layout import frame_file_name, write_ir_stamp
+
     if max_depth_m is not None:
         require_positive(max_depth_m, "max_depth_m", "metres")
     ds = FrameDataset(root)
@@ -565,15 +633,35 @@ def write_ir(
             f"{ds.root} has no ground-truth depth/ (own footage?): give --depth-model and "
             "--seg-model to build the IR from the nets"
         )
+    ids = list(ds.frames["frame_id"])
     out = ds.root / subdir
-    out.mkdir(exist_ok=True)
-    for i in tqdm(range(len(ds)), desc=f"writing {subdir}/", disable=not progress):
-        if perception is not None and not perception.needs_truth:
-            depth, seg = perception.predict(ds.read_rgb(i))
-        else:
-            rgb, depth, seg = ds.read(i)
-            if perception is not None:
-                depth, seg = perception.predict(rgb, (depth, seg))
-        ir = segdepth(depth, seg, max_depth_m, cmap)
-        save_png(ir, frame_path(ds.root, subdir, ds.frames["frame_id"][i]))
+    with atomic_folder(out, replace=True) as tmp:
+        for i in tqdm(range(len(ds)), desc=f"writing {subdir}/", disable=not progress):
+            if perception is not None and not perception.needs_truth:
+                depth, seg = perception.predict(ds.read_rgb(i))
+            else:
+                rgb, depth, seg = ds.read(i)
+                if perception is not None:
+                    depth, seg = perception.predict(rgb, (depth, seg))
+            ir = segdepth(depth, seg, max_depth_m, cmap)
+            save_png(ir, tmp / frame_file_name(ids[i]))
+        write_ir_stamp(tmp, ids, _ir_made_by(perception, max_depth_m, cmap))
     return out
+
+
+def _ir_made_by(perception, max_depth_m: float, cmap: str) -> dict:
+    """What made an IR folder, for its stamp: the source, its nets (file, SHA-256 and how
+    their outputs are read), the depth scale and the colormap."""
+    import hashlib
+    from dataclasses import asdict
+
+    made = {"source": "ground-truth", "max_depth_m": float(max_depth_m), "cmap": cmap}
+    if perception is None or perception.needs_truth:
+        return made
+    nets = {}
+    for role, model in (("depth", perception.depth_model), ("seg", perception.seg_model)):
+        path = Path(model.name)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+        nets[role] = {"file": model.name, "sha256": digest}
+    spec = {"depth": asdict(perception.depth_spec), "seg": asdict(perception.seg_spec)}
+    return {**made, "source": perception.source, "nets": nets, "specs": spec}

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from uivnav.errors import UivnavError
+from uivnav.errors import TORCH_SEED_MAX, UivnavError, require_seed
 from uivnav.parallel.ddp import Dist, is_main_process, setup
 from uivnav.perception.infer import ObstacleDepthMetrics
 from uivnav.perception.losses import berhu_loss, gradient_matching_loss, soft_jaccard_loss
@@ -80,6 +80,7 @@ class TrainConfig:
     command: str = ""
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=TORCH_SEED_MAX)
         if self.task not in KINDS:
             raise UivnavError(f"task must be one of {KINDS}, got {self.task!r}")
         if self.preset not in PRESETS:

@@ -41,10 +41,18 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from uivnav.errors import UivnavError
+from uivnav.errors import TORCH_SEED_MAX, UivnavError, require_seed
 from uivnav.io.frames import WATER_FIELDS, append_frames, next_frame_id
 from uivnav.io.labels import EXPERT_ANNOTATOR, append_labels, make_label
-from uivnav.io.layout import LABELS_FILE, make_folders, write_frame
+from uivnav.io.layout import (
+    IR_STAMP,
+    LABELS_FILE,
+    frame_file_name,
+    make_folders,
+    read_ir_stamp,
+    write_frame,
+    write_ir_stamp,
+)
 from uivnav.parallel.tasks import RayConfig, connect, failure_report, run_all, run_tasks
 from uivnav.perception.ir import segdepth
 from uivnav.policy.controllers import NavigatorController, survey_memory
@@ -103,6 +111,7 @@ class DaggerConfig:
         for name in ("rounds", "tanks", "seed", "workers"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int):
                 raise UivnavError(f"{name} must be an integer, got {getattr(self, name)!r}")
+        require_seed(self.seed, top=TORCH_SEED_MAX)
         if self.profile not in PROFILES:
             raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
         for key, value in PROFILES[self.profile].items():
@@ -322,7 +331,20 @@ def append_run(
     if rows:
         append_frames(root, rows)
         append_labels(root / LABELS_FILE, labels)
+        if irs is not None:
+            _stamp_flown_ir(root / "ir", [r["frame_id"] for r in rows])
     return len(rows)
+
+
+def _stamp_flown_ir(folder: Path, new_ids: list[str]) -> None:
+    """Stamp ``ir/`` as the as-flown IR of the frames it holds (a partial stamp: the
+    dataset's other frames get the IR of their depth and seg), the new ones added."""
+    stamp = read_ir_stamp(folder) if (folder / IR_STAMP).is_file() else {}
+    # a full stamp or none (a folder from before stamps): every image in it is held
+    held = stamp.get("frame_names") or sorted(p.name for p in folder.glob("*.png"))
+    names = list(dict.fromkeys([*held, *(frame_file_name(f) for f in new_ids)]))
+    made_by = {"source": "dagger: the IR each frame was flown on"}
+    write_ir_stamp(folder, [n.removesuffix(".png") for n in names], made_by, partial=True)
 
 
 _worker: dict = {}  # a worker process's _Flyer and policy session, reused across its flights

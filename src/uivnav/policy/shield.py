@@ -158,6 +158,12 @@ class Shield:
         self._rays: dict[tuple[int, int], np.ndarray] = {}
         self.reset(vehicle)
 
+    @classmethod
+    def for_period(cls, config: ShieldConfig, period_s: float, speed_mps: float) -> Shield:
+        """A shield whose dead reckoning steps ``period_s`` at ``speed_mps`` a control period
+        (deploy's rate, not the simulator's 2 s)."""
+        return cls(config, vehicle=VehicleConfig(speed_mps=speed_mps, period_s=period_s))
+
     def reset(self, vehicle: VehicleConfig | None = None) -> None:
         """Start a run (at cruise speed, handing control to the policy)."""
         if vehicle is not None or not hasattr(self, "vehicle"):

@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from uivnav.actions import N_CLASSES, ActionTable
-from uivnav.errors import UivnavError
+from uivnav.errors import TORCH_SEED_MAX, UivnavError, require_seed
 from uivnav.parallel.ddp import setup
 from uivnav.perception.finetune import calibrate_batchnorm
 from uivnav.policy.data import PolicyData, flip_batch, load_dataset, split
@@ -77,6 +77,7 @@ class TrainConfig:
     progress: bool = True  # progress bar on stderr
 
     def __post_init__(self) -> None:
+        require_seed(self.seed, top=TORCH_SEED_MAX)
         if self.profile not in PROFILES:
             raise UivnavError(f"unknown profile {self.profile!r}; choose from {tuple(PROFILES)}")
         preset = PROFILES[self.profile]

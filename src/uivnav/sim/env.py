@@ -27,7 +27,7 @@ from gymnasium import spaces
 from scipy import ndimage
 
 from uivnav.actions import N_CLASSES, Action
-from uivnav.errors import UivnavError, require_positive
+from uivnav.errors import UivnavError, require_budget
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.metrics import MetricsAccumulator
 from uivnav.sim.optics import WaterType, random_water, water_type
@@ -69,7 +69,7 @@ class SurveyEnv(gym.Env):
             from uivnav.sim.scenarios import scenario as load_scenario
 
             site = load_scenario(scenario or "grid_world")
-        require_positive(budget_m, "budget_m", "metres")
+        require_budget(budget_m)
         if render_mode not in (None, "rgb_array"):
             raise UivnavError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.site = site

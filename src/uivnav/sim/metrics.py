@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from uivnav.errors import require_positive
+from uivnav.errors import require_budget, require_positive
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.vehicle import Pose, StepResult
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap
@@ -126,7 +126,7 @@ class MetricsAccumulator:
     ) -> None:
         require_positive(usable_range_m, "usable_range_m")
         if budget_m is not None:
-            require_positive(budget_m, "budget_m", "metres")
+            require_budget(budget_m)
         self.site = site
         self.camera = camera or CameraConfig()
         self.usable_range_m = float(usable_range_m)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from numba import parallel_chunksize
 
-from uivnav.errors import UivnavError
+from uivnav.errors import UivnavError, require_seed
 from uivnav.files import save_png
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.optics import DEFAULT_WATER, WaterType, water_type
@@ -254,6 +254,7 @@ class RenderJob:
             raise UivnavError(f"frames must be 1..10000, got {self.frames}")
         if not 0.0 <= self.step_m <= 10.0:
             raise UivnavError(f"step_m must be in [0, 10], got {self.step_m}")
+        require_seed(self.seed)
         water_type(self.water)
 
 

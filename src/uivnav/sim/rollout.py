@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uivnav.errors import UivnavError, require_positive
+from uivnav.errors import UivnavError, require_budget
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.controller import Controller, Observation, prior_knowledge
@@ -79,7 +79,7 @@ def fly(
     camera = camera or CameraConfig()
     vehicle = vehicle or VehicleConfig()
     if budget_m is not None:
-        require_positive(budget_m, "budget_m", "metres")
+        require_budget(budget_m)
     if max_steps is None:
         if budget_m is None:
             max_steps = DEFAULT_MAX_STEPS

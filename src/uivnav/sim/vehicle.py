@@ -11,6 +11,11 @@ short sub-steps so that a collision with the seabed or an obstacle is found wher
 vehicle stops there and the event is reported. Beyond the site map the world goes on as plain sand
 (docs/design.md, survey protocol): leaving the map is reported, never a stop.
 
+Two frames (``VehicleConfig.frame``), as ArduSub's: ``heavy`` (the BlueROV2 Heavy, which can
+pitch) pitches its body — and its camera — by the pitch classes; ``standard`` (the BlueROV2,
+whose thrusters cannot pitch it) keeps its body and camera level and climbs along the same path
+by heave: the pitch classes steer the path's angle (``Pose.path_pitch``), not the body.
+
 Drift (:class:`DriftConfig`, off by default): a water current carries the vehicle, its true speed
 is off the nominal one by a factor drawn per run, and each period's heading lands off the
 commanded one by a random error — what dead reckoning from commands cannot see.
@@ -28,6 +33,7 @@ from uivnav.errors import UivnavError
 from uivnav.sim.world import SiteMap
 
 BODY_CLEARANCE_M = 0.15  # half the BlueROV2's height: hull touches below this altitude
+FRAMES = ("heavy", "standard")  # VehicleConfig.frame
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,14 @@ class Pose:
     heading: float = 0.0
     pitch: float = 0.0
     surge_mps: float | None = None  # forward speed now (m/s); None: the config's cruise speed
+    # the standard frame's path angle (rad, up), which its pitch classes steer while the body
+    # stays level; None: the path follows the body's pitch (the Heavy frame)
+    path_pitch: float | None = None
+
+    @property
+    def steered_pitch(self) -> float:
+        """The pitch the pitch classes change: the path's on the standard frame, else the body's."""
+        return self.pitch if self.path_pitch is None else self.path_pitch
 
     def as_array(self) -> np.ndarray:
         return np.array([self.x, self.y, self.z, self.heading, self.pitch], dtype=np.float64)
@@ -101,8 +115,13 @@ class VehicleConfig:
     drift: DriftConfig = field(default_factory=DriftConfig)
     max_yaw_rate_dps: float = 30.0  # fastest turn, deg/s
     surge_accel_mps2: float = 0.25  # surge acceleration and braking, m/s²
+    # heavy: the pitch classes pitch the body and camera; standard: the body stays level and
+    # the classes steer the path's climb (heave), as on a BlueROV2 that cannot pitch
+    frame: str = "heavy"
 
     def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise UivnavError(f"frame must be one of {FRAMES}, got {self.frame!r}")
         for name, top in (("max_yaw_rate_dps", 180.0), ("surge_accel_mps2", 10.0)):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 < value <= top):
@@ -185,7 +204,9 @@ def step(
     heading %= 2 * math.pi
     max_pitch = math.radians(config.max_pitch_deg)
     pitch = float(
-        np.clip(pose.pitch + table.pitch_change_rad(action.pitch_class), -max_pitch, max_pitch)
+        np.clip(
+            pose.steered_pitch + table.pitch_change_rad(action.pitch_class), -max_pitch, max_pitch
+        )
     )
     u0 = config.speed_mps if pose.surge_mps is None else pose.surge_mps
     length, u_end = surge_profile(
@@ -218,7 +239,14 @@ def step(
             break
         pts.append(p)
     last = pts[-1]
+    level = config.frame == "standard"
     new_pose = Pose(
-        float(last[0]), float(last[1]), float(last[2]), heading, pitch, 0.0 if collided else u_end
+        float(last[0]),
+        float(last[1]),
+        float(last[2]),
+        heading,
+        0.0 if level else pitch,
+        0.0 if collided else u_end,
+        pitch if level else None,
     )
     return StepResult(new_pose, np.array(pts), collided, out)
