@@ -42,6 +42,10 @@ RECEIVE_BUFFER_BYTES = 4 << 20  # SO_RCVBUF asked for (the kernel may cap it)
 _MAVLINK_MAGIC = (0xFD, 0xFE)  # the first byte of a MAVLink 2 / MAVLink 1 packet
 
 
+def _looks_like_mavlink(data: bytes) -> bool:
+    return bool(data) and data[0] in _MAVLINK_MAGIC
+
+
 def is_vehicle_heartbeat(msg, system_id: int) -> bool:
     """An ArduPilot submarine's HEARTBEAT from ``system_id`` (what deploy flies)."""
     m = mavutil.mavlink
@@ -123,8 +127,8 @@ class GuardedUdp(mavutil.mavudp):
             self.foreign_datagrams += 1
             self.foreign_peer = addr
             now = time.monotonic()
-            if now - self._foreign_parsed_at >= FOREIGN_PARSE_S and data[:1] in (b"\xfd", b"\xfe"):
-                self._foreign_parsed_at = now
+            if now - self._foreign_parsed_at >= FOREIGN_PARSE_S and _looks_like_mavlink(data):
+                self._foreign_parsed_at = now  # garbage does not use up the look
                 if self._holds_vehicle_heartbeat(data):
                     self.vehicle_elsewhere = (addr, now)
         return ""
@@ -139,13 +143,14 @@ class GuardedUdp(mavutil.mavudp):
 
     @property
     def refused_before_pinning(self) -> int:
-        """Datagrams' packets refused for their signature by the pinning check."""
+        """Packets refused for their signature where a datagram was looked into for the
+        vehicle's HEARTBEAT (before pinning, and a foreign one now and then after)."""
         return int(self._scratch.signing.reject_count)
 
     def _holds_vehicle_heartbeat(self, data: bytes) -> bool:
         """Whether ``data`` (one datagram) holds the vehicle's HEARTBEAT, signature checked
         with the link's key on a parser of its own (its replay window is not the link's)."""
-        if not data or data[0] not in _MAVLINK_MAGIC:
+        if not _looks_like_mavlink(data):
             return False
         signing = self.mav.signing
         scratch = self._scratch

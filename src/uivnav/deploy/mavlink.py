@@ -441,6 +441,8 @@ class MavlinkVehicle(VehicleInterface):
     def send_pwm(self, pwm: PwmCommand) -> None:
         with self._lock:
             self._law_on = False
+            if self._law is not None:
+                self._law.reset()  # a fixed PWM (neutral on a failsafe) levels the vehicle
             self._hold(pwm)
 
     def send_action(self, action: Action, config: PwmConfig, period_s: float) -> PwmCommand:
