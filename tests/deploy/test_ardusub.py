@@ -14,26 +14,27 @@ P = ArduSubParams()
 
 
 def test_the_yaw_law_is_a_rate_as_on_the_firmware():
-    # ±100 µs past a dead zone of RC4_DZ × JS_GAIN_DEFAULT = 15 µs: 45 × 3.375 × 85/385 °/s,
+    # ±100 µs past a dead zone of RC4_DZ × JS_GAIN_DEFAULT = 20 µs: 45 × 3.375 × 80/380 °/s,
     # the ±33 °/s measured on ArduSub
-    assert P.yaw_rate_dps(1600) == pytest.approx(33.53, abs=0.01)
-    assert P.yaw_rate_dps(1400) == pytest.approx(-33.53, abs=0.01)
-    assert P.yaw_rate_dps(1515) == 0.0 and P.yaw_rate_dps(1500) == 0.0  # inside the dead zone
+    assert P.yaw_rate_dps(1600) == pytest.approx(31.97, abs=0.01)
+    assert P.yaw_rate_dps(1400) == pytest.approx(-31.97, abs=0.01)
+    assert P.yaw_rate_dps(1520) == 0.0 and P.yaw_rate_dps(1500) == 0.0  # inside the dead zone
     assert P.yaw_rate_dps(2500) == P.yaw_rate_dps(1900)  # the stick's end
 
 
 def test_lean_and_climb_laws():
-    assert P.lean_deg(1600) == pytest.approx(45 * 85 / 385)  # ANGLE_MAX 4500 cd
-    assert P.climb_mps(1500) == 0.0 and P.climb_mps(1540) == 0.0  # THR_DZ × gain: 50 of 1000
+    assert P.lean_deg(1600) == pytest.approx(45 * 70 / 370)  # RC1_DZ 30 unscaled, ANGLE_MAX 45°
+    # the throttle past RC3_DZ: its middle 480 of 1000, ± THR_DZ × gain = 50 of dead band
+    assert P.climb_mps(1500) == 0.0 and P.climb_mps(1535) == 0.0 and P.climb_mps(1540) > 0
     assert P.climb_mps(1900) == pytest.approx(0.5) and P.climb_mps(1100) == pytest.approx(-0.5)
     assert ArduSubParams(PILOT_SPEED_DN=20.0).climb_mps(1100) == pytest.approx(-0.2)
 
 
 @given(st.floats(-30, 30).filter(lambda r: abs(r) > 0.5))
 def test_the_inverse_laws_round_trip(rate):
-    # to the nearest µs: 0.39 °/s of yaw rate, 0.12° of lean, 1.4 mm/s of climb a µs
-    assert P.yaw_rate_dps(P.yaw_pwm(rate)) == pytest.approx(rate, abs=0.2)
-    assert P.lean_deg(P.lean_pwm(rate)) == pytest.approx(rate, abs=0.06)
+    # to the nearest µs: 0.40 °/s of yaw rate, 0.12° of lean, 1.4 mm/s of climb a µs
+    assert P.yaw_rate_dps(P.yaw_pwm(rate)) == pytest.approx(rate, abs=0.21)
+    assert P.lean_deg(P.lean_pwm(rate)) == pytest.approx(rate, abs=0.07)
     climb = rate / 100
     assert P.climb_mps(P.climb_pwm(climb)) == pytest.approx(climb, abs=0.001)
 

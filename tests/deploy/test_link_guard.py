@@ -149,9 +149,9 @@ def test_flood_from_a_second_port_reaches_nothing_and_the_vehicle_gets_every_com
         flooder.kill()
     assert sent > 1000 and received == 0  # not one override, heartbeat or command
     assert status.armed and status.heartbeat_age_s < 1.5 and status.foreign_rc == ""
-    assert f"ignoring MAVLink from 127.0.0.1:{flooder_port}: the link is pinned" in " ".join(
-        status.link_warnings
-    )
+    warned = f"ignoring MAVLink from other addresses (first 127.0.0.1:{flooder_port}): the link"
+    assert sum(w.startswith("ignoring") for w in status.link_warnings) == 1
+    assert warned in " ".join(status.link_warnings)
     assert any("not followed" in w for w in status.link_warnings)
 
 

@@ -114,3 +114,12 @@ def test_dry_run_vehicle_context_always_ends_safe():
             raise RuntimeError("crash inside")
     assert veh.sent[-1][1].is_neutral and not veh.overriding and not veh.status().armed
     assert veh.events[-3:] == ["disarm", "release", "disconnect"]
+
+
+def test_a_recording_being_written_is_not_moved_aside(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as first:
+        first.event("info", "flying")
+        with pytest.raises(UivnavError, match="being written by another run now"):
+            Recorder(path).__enter__()
+    assert path.is_file() and not (tmp_path / "run.1.mcap").exists()

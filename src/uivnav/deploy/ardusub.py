@@ -6,11 +6,14 @@ In ALT_HOLD ArduSub reads RC input as (ArduSub ``mode_althold.cpp``, ``Attitude.
   zone (``RC4_DZ`` × the pilot gain ``JS_GAIN_DEFAULT``) to ±4500, and
   ``get_pilot_desired_yaw_rate`` multiplies by ``ACRO_YAW_P``, in centidegrees per second:
   ±100 µs turns at about ±33 °/s with the defaults. With no yaw input it holds its heading.
-- **pitch, channel 1: a lean-angle setpoint**, ±4500 scaled to ``ANGLE_MAX`` — on a frame that
+- **pitch, channel 1: a lean-angle setpoint**, ±4500 past the dead zone ``RC1_DZ`` (not scaled
+  by the gain) scaled to ``ANGLE_MAX`` — on a frame that
   can pitch (FRAME_CONFIG 2, the Heavy ``vectored_6dof``). The standard ``vectored`` frame
   (FRAME_CONFIG 1) has no pitch authority: channel 1 does nothing.
-- **heave, channel 3: a climb rate**, 0..1000 throttle past ``THR_DZ`` × the gain, scaled to
-  ``PILOT_SPEED_UP`` / ``PILOT_SPEED_DN`` (cm/s).
+- **heave, channel 3: a climb rate**: the PWM past ``RC3_DZ`` as a 0..1000 throttle
+  (``RC_Channel::pwm_to_range_dz``), whose middle is ``get_control_mid`` (480 with the default
+  dead zone), past ``THR_DZ`` × the gain either side, scaled to ``PILOT_SPEED_UP`` /
+  ``PILOT_SPEED_DN`` (cm/s) (``Sub::get_pilot_desired_climb_rate``).
 
 The policy's classes are heading and pitch *changes per control period* (docs/design.md).
 :class:`FirmwareLaw` realizes them on those terms: yaw by a heading controller closed on
@@ -42,7 +45,7 @@ class ArduSubParams:
     """The autopilot parameters the laws use; defaults are ArduSub's."""
 
     ACRO_YAW_P: float = 3.375
-    RC4_DZ: float = 30.0
+    RC4_DZ: float = 40.0  # ArduSub's radio.cpp: yaw 40, the other channels 30
     RC1_DZ: float = 30.0
     RC3_DZ: float = 30.0
     JS_GAIN_DEFAULT: float = 0.5
@@ -59,13 +62,26 @@ class ArduSubParams:
     def names(cls) -> tuple[str, ...]:
         return tuple(cls.__dataclass_fields__)
 
+    @staticmethod
+    def sane(name: str, value: float) -> bool:
+        """Whether a value read from the vehicle can drive the laws (a gain or range of 0
+        would divide by zero): else the default stands, and the read counts as missing."""
+        if not math.isfinite(value):
+            return False
+        if name in ("ACRO_YAW_P", "ANGLE_MAX", "PILOT_SPEED_UP", "SIM_SPEEDUP"):
+            return value > 0
+        if name.endswith("_DZ"):
+            return 0 <= value < HALF_RANGE_US
+        return value >= 0
+
     @property
     def speedup(self) -> float:
         return max(1.0, float(self.SIM_SPEEDUP))
 
     @property
     def can_pitch(self) -> bool:
-        return int(self.FRAME_CONFIG) not in (0, FRAME_STANDARD)
+        """The vectored 6-DOF frames (2, and 3: rotated 90°); the others have no pitch mix."""
+        return int(self.FRAME_CONFIG) in (FRAME_HEAVY, 3)
 
     def _dz(self, channel_dz: float) -> float:
         return max(0.0, channel_dz * min(max(self.JS_GAIN_DEFAULT, 0.1), 1.0))
@@ -77,19 +93,30 @@ class ArduSubParams:
 
     def lean_deg(self, pwm: float) -> float:
         """Commanded pitch lean angle, ° nose-up, for a channel-1 PWM (frames that can pitch)."""
-        return self._stick(pwm, self._dz(self.RC1_DZ)) * self.ANGLE_MAX / STICK_MAX / 100.0
+        return self._stick(pwm, self.RC1_DZ) * self.ANGLE_MAX / STICK_MAX / 100.0
 
     def climb_mps(self, pwm: float) -> float:
         """Commanded climb rate, m/s up, for a channel-3 PWM."""
-        throttle = min(max((pwm - (PWM_NEUTRAL - HALF_RANGE_US)) * 1000 / 800, 0.0), 1000.0)
-        dz = self.THR_DZ * min(max(self.JS_GAIN_DEFAULT, 0.1), 1.0)
-        top, bottom = 500 + dz, 500 - dz
+        throttle = self._throttle(pwm)
+        top, bottom = self._throttle_band()
         down = self.PILOT_SPEED_DN or self.PILOT_SPEED_UP
         if throttle > top:
             return self.PILOT_SPEED_UP * (throttle - top) / (1000 - top) / 100.0
         if throttle < bottom:
             return down * (throttle - bottom) / bottom / 100.0
         return 0.0
+
+    def _throttle(self, pwm: float) -> float:
+        """Channel 3 as ArduSub's 0..1000 range input past its dead zone."""
+        low = PWM_NEUTRAL - HALF_RANGE_US + self.RC3_DZ
+        pwm = min(max(pwm, PWM_NEUTRAL - HALF_RANGE_US), PWM_NEUTRAL + HALF_RANGE_US)
+        return 1000.0 * (pwm - low) / (2 * HALF_RANGE_US - self.RC3_DZ) if pwm > low else 0.0
+
+    def _throttle_band(self) -> tuple[float, float]:
+        """The climb law's dead band (top, bottom) around the stick's middle, 0..1000."""
+        mid = int(1000 * (HALF_RANGE_US - self.RC3_DZ) / (2 * HALF_RANGE_US - self.RC3_DZ))
+        band = self.THR_DZ * min(max(self.JS_GAIN_DEFAULT, 0.1), 1.0)
+        return mid + band, mid - band
 
     @staticmethod
     def _stick(pwm: float, dz: float) -> float:
@@ -103,21 +130,20 @@ class ArduSubParams:
         return self._inverse(rate_dps * 100.0 / self.ACRO_YAW_P, self._dz(self.RC4_DZ))
 
     def lean_pwm(self, lean_deg: float) -> int:
-        return self._inverse(lean_deg * 100.0 * STICK_MAX / self.ANGLE_MAX, self._dz(self.RC1_DZ))
+        return self._inverse(lean_deg * 100.0 * STICK_MAX / self.ANGLE_MAX, self.RC1_DZ)
 
     def climb_pwm(self, climb_mps: float) -> int:
         """The channel-3 PWM for a climb rate (the inverse of :meth:`climb_mps`)."""
         if climb_mps == 0:
             return PWM_NEUTRAL
-        dz = self.THR_DZ * min(max(self.JS_GAIN_DEFAULT, 0.1), 1.0)
+        top, bottom = self._throttle_band()
         if climb_mps > 0:
-            top = 500 + dz
             throttle = top + min(climb_mps * 100.0 / self.PILOT_SPEED_UP, 1.0) * (1000 - top)
         else:
-            bottom = 500 - dz
             down = self.PILOT_SPEED_DN or self.PILOT_SPEED_UP
             throttle = bottom + max(climb_mps * 100.0 / down, -1.0) * bottom
-        return round(throttle * 800 / 1000 + PWM_NEUTRAL - HALF_RANGE_US)
+        span = 2 * HALF_RANGE_US - self.RC3_DZ
+        return round(PWM_NEUTRAL - HALF_RANGE_US + self.RC3_DZ + throttle * span / 1000)
 
     @staticmethod
     def _inverse(stick: float, dz: float) -> int:

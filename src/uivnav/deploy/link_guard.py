@@ -100,7 +100,7 @@ class GuardedUdp(mavutil.mavudp):
             host, port = self.destination_addr
             self.peer = (socket.gethostbyname(host), port)
         self.foreign_datagrams = 0
-        self.foreign_peer: tuple[str, int] | None = None  # the latest foreign sender
+        self.foreign_peer: tuple[str, int] | None = None  # the first foreign sender
         self.vehicle_elsewhere: tuple[tuple[str, int], float] | None = None  # (address, when)
         self._scratch = mavutil.mavlink.MAVLink(None)
         self._scratch.robust_parsing = True
@@ -125,7 +125,7 @@ class GuardedUdp(mavutil.mavudp):
             if self.peer is None:
                 continue  # before the vehicle is heard nobody is foreign yet: dropped
             self.foreign_datagrams += 1
-            self.foreign_peer = addr
+            self.foreign_peer = self.foreign_peer or addr
             now = time.monotonic()
             if now - self._foreign_parsed_at >= FOREIGN_PARSE_S and _looks_like_mavlink(data):
                 self._foreign_parsed_at = now  # garbage does not use up the look
@@ -157,6 +157,9 @@ class GuardedUdp(mavutil.mavudp):
         scratch.buf, scratch.buf_index = bytearray(), 0  # this datagram alone
         scratch.signing.secret_key = signing.secret_key
         scratch.signing.allow_unsigned_callback = signing.allow_unsigned_callback
+        # the link's clock: pymavlink refuses a new stream's packet over 60 s older than it,
+        # so a captured heartbeat replayed later cannot pin the link
+        scratch.signing.timestamp = max(scratch.signing.timestamp, signing.timestamp)
         try:
             messages = scratch.parse_buffer(data) or []
         except mavutil.mavlink.MAVError:

@@ -379,9 +379,13 @@ class MavlinkVehicle(VehicleInterface):
         self._stop.clear()
         self._thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
         self._thread.start()
-        if cfg.law == "firmware":
-            self._read_parameters()
-        self._request_streams()
+        try:
+            if cfg.law == "firmware":
+                self._read_parameters()
+            self._request_streams()
+        except OSError as exc:
+            self.disconnect()
+            raise UivnavError(f"MAVLink connection {cfg.connection!r} failed: {exc}") from None
 
     def disconnect(self) -> None:
         self._stop.set()
@@ -592,7 +596,10 @@ class MavlinkVehicle(VehicleInterface):
         """Make ``pwm`` the override held (and re-sent at ``override_hz``); lock held."""
         channels = override_channels(pwm)
         if channels != self._override:
-            self._sent.append((time.monotonic(), channels))
+            now = time.monotonic()
+            self._sent.append((now, channels))
+            while len(self._sent) > 1 and now - self._sent[1][0] > self.config.rc_settle_s:
+                self._sent.popleft()  # as _check_rc trims: without RC_CHANNELS it must too
         self._override = channels
         if send:
             self._send_override(channels)
@@ -618,6 +625,7 @@ class MavlinkVehicle(VehicleInterface):
             time.sleep(0.02)
         with self._lock:
             got = {n: self._params[n] for n in names if n in self._params}
+            got = {n: v for n, v in got.items() if ArduSubParams.sane(n, v)}
             self.firmware = ArduSubParams(**got)
             # a real vehicle has no SIM_SPEEDUP: its absence is no fault
             self._params_missing = tuple(n for n in names if n not in got and n != "SIM_SPEEDUP")
@@ -648,10 +656,10 @@ class MavlinkVehicle(VehicleInterface):
         peer = getattr(conn, "peer", None)
         pinned = "" if peer is None else f"{peer[0]}:{peer[1]}"
         foreign = getattr(conn, "foreign_peer", None)
-        if foreign is not None:
+        if foreign is not None:  # one warning, however many senders: the first is named
             out.append(
-                f"ignoring MAVLink from {foreign[0]}:{foreign[1]}: the link is pinned to the "
-                f"vehicle at {pinned}"
+                f"ignoring MAVLink from other addresses (first {foreign[0]}:{foreign[1]}): the "
+                f"link is pinned to the vehicle at {pinned}"
             )
         elsewhere = getattr(conn, "vehicle_elsewhere", None)
         if elsewhere is not None:
@@ -706,7 +714,9 @@ class MavlinkVehicle(VehicleInterface):
                         self._send_override(self._override)
                         hz = self.config.override_hz * self.firmware.speedup
                         next_override = now + 1.0 / min(50.0, hz)
-                except OSError as exc:
+                except Exception as exc:  # the thread lives on: the heartbeat age tells
+                    if self._message != f"link error: {exc}":
+                        log.warning("MAVLink I/O: %s: %s", type(exc).__name__, exc)
                     self._message = f"link error: {exc}"
             self._stop.wait(0.02)
 

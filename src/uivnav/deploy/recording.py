@@ -123,6 +123,9 @@ def _keep_earlier(path: Path) -> Path | None:
         return None
     if not path.is_file():
         raise UivnavError(f"recording {path} exists and is not a file")
+    with open(path, "rb") as fh:
+        if _recording_now(fh):
+            raise UivnavError(f"recording {path} is being written by another run now")
     n = 1
     while os.path.lexists(kept := path.with_name(f"{path.stem}.{n}.mcap")):
         n += 1
@@ -157,6 +160,10 @@ class Recorder:
             fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
             _fsync_dir(self.path.parent)
         except OSError as exc:
+            if self._file is not None:  # made but not ours to write: nothing half left
+                self._file.close()
+                self._file = None
+                self.path.unlink(missing_ok=True)
             raise UivnavError(f"cannot write recording {self.path}: {exc}") from None
         if self.kept is not None:
             log.warning("recording: kept the earlier %s as %s", self.path, self.kept.name)

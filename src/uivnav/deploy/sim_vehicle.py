@@ -617,10 +617,9 @@ class SimVehicle:
         m = mavutil.mavlink
         kind = msg.get_type()
         ours = getattr(msg, "target_system", 0) in (0, SYSID)
-        if kind == "HEARTBEAT":
-            self.gcs_seen = True
-            if msg.get_srcSystem() == self.config.gcs_sysid:
-                self._gcs_heartbeat_at = time.monotonic()
+        if kind == "HEARTBEAT" and msg.get_srcSystem() == self.config.gcs_sysid:
+            self.gcs_seen = True  # ArduSub's GCS failsafe watches its own GCS only
+            self._gcs_heartbeat_at = time.monotonic()
         elif kind == "COMMAND_LONG" and ours:
             result = m.MAV_RESULT_UNSUPPORTED
             if msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:

@@ -145,7 +145,11 @@ def ir_folder_problem(folder: str | Path, frame_ids: Iterable[str | int]) -> str
         return str(exc)
     if stamp.get("partial"):
         listed = stamp.get("frame_names")
-        if not isinstance(listed, list) or _names_sha256(listed) != stamp["frames_sha256"]:
+        if (
+            not isinstance(listed, list)
+            or not all(isinstance(n, str) for n in listed)
+            or _names_sha256(listed) != stamp["frames_sha256"]
+        ):
             return f"{folder}/{IR_STAMP} lists its frames wrongly"
         unknown = sorted(set(listed) - set(names))
         if unknown:
