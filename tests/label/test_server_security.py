@@ -19,13 +19,13 @@ from uivnav.errors import UivnavError
 from uivnav.io.layout import IR_STAMP
 from uivnav.label.labels import LABELS_FILE
 from uivnav.label.server import (
-    IR_CMAPS,
     BackgroundServer,
     HostGuard,
     LabelServerConfig,
     create_app,
     host_name,
 )
+from uivnav.perception.ir import SUGGESTED_CMAPS
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # starlette's note on httpx versions
@@ -157,7 +157,7 @@ def test_config_rejects_bad_guards(dataset, kwargs, message):
 
 
 def test_suggested_colormaps_are_accepted(dataset):
-    for cmap in IR_CMAPS:
+    for cmap in SUGGESTED_CMAPS:
         assert LabelServerConfig(dataset, annotator="alice", cmap=cmap).cmap == cmap
 
 

@@ -54,7 +54,6 @@ from uivnav.perception.ir import DEFAULT_CMAP, colormap_lut
 STATIC = Path(__file__).with_name("static")
 LOCAL_HOSTS = ("localhost", "127.0.0.1", "::1")
 ANY_ADDRESS = ("0.0.0.0", "::", "")  # listening on every interface
-IR_CMAPS = ("plasma", "viridis", "inferno", "magma", "turbo")  # colormaps without grey
 _HOST_NAME_RE = re.compile(r"[a-z0-9_.:-]+")
 ClassId = Annotated[int, Field(ge=0, le=N_CLASSES - 1, strict=True)]
 
@@ -131,7 +130,7 @@ class LabelServerConfig:
         if isinstance(self.allow_host, str):
             raise UivnavError(f"allow_host must be a tuple of names, got {self.allow_host!r}")
         object.__setattr__(self, "allow_host", tuple(map(_allowed_name, self.allow_host)))
-        check_cmap(self.cmap)
+        colormap_lut(self.cmap)  # unknown or with grey entries: refused before the server starts
 
 
 def _allowed_name(value) -> str:
@@ -140,16 +139,6 @@ def _allowed_name(value) -> str:
     if name is None or not _HOST_NAME_RE.fullmatch(name):
         raise UivnavError(f"allow_host {value!r} is not a host name or IP address")
     return name
-
-
-def check_cmap(cmap: str) -> None:
-    """Refuse an unknown colormap, or one with grey entries, before the server starts (the
-    IR of every frame would fail)."""
-    from matplotlib import colormaps
-
-    if cmap not in colormaps:
-        raise UivnavError(f"unknown matplotlib colormap {cmap!r}; use e.g. {', '.join(IR_CMAPS)}")
-    colormap_lut(cmap)
 
 
 def host_name(header: str | None) -> str | None:

@@ -23,6 +23,10 @@ OOI_ID = 1
 LEVELS = 256
 
 
+SUGGESTED_CMAPS = ("plasma", "viridis", "inferno", "magma", "turbo")
+"""Colormaps without grey entries, named where an unknown one is refused."""
+
+
 @lru_cache(maxsize=16)
 def colormap_lut(cmap: str = DEFAULT_CMAP) -> np.ndarray:
     """The 256-entry ``uint8`` RGB table of a matplotlib colormap (entry ``i`` ↔ ``d = i/255``).
@@ -32,7 +36,9 @@ def colormap_lut(cmap: str = DEFAULT_CMAP) -> np.ndarray:
     from matplotlib import colormaps
 
     if cmap not in colormaps:
-        raise UivnavError(f"unknown matplotlib colormap {cmap!r}")
+        raise UivnavError(
+            f"unknown matplotlib colormap {cmap!r}; use e.g. {', '.join(SUGGESTED_CMAPS)}"
+        )
     rgba = colormaps[cmap](np.linspace(0.0, 1.0, LEVELS))
     lut = np.round(rgba[:, :3] * 255.0).astype(np.uint8)
     grey = np.flatnonzero((lut[:, 0] == lut[:, 1]) & (lut[:, 1] == lut[:, 2]))
