@@ -43,7 +43,7 @@ def result(world, tmp_path_factory):
 def test_writes_every_file(result):
     out, _ = result
     for name in ("metrics.csv", "curves.csv", "summary.json", "report.md", "bars.png",
-                 "trajectories.png", "coverage.png"):  # fmt: skip
+                 "trajectories.png", "coverage.png", "classes.png"):  # fmt: skip
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "trajectories_tiny_reef.png").is_file()
     runs = sorted(p.name for p in (out / "runs").iterdir())
@@ -109,6 +109,44 @@ def test_summary_and_report(result):
     assert "uivnav benchmark --world" in report and "--methods bcd,bb" in report
     assert "1.36×" in report and "−29%" in report and "−70%" in report
     assert "trajectories_tiny_reef.png" in report
+
+
+def test_the_classes_flown_are_summarised_from_the_runs(result):
+    out, summary = result
+    df = pd.read_csv(out / "metrics.csv")
+    for method in ("bb", "bcd"):
+        acts = [np.load(out / "runs" / f"tiny_reef__{method}__s{s}.npz")["actions"] for s in (0, 1)]
+        flat = np.concatenate(acts).astype(int)
+        entry = summary["classes"][method]
+        assert entry["periods"] == len(flat) == df[df.method == method].steps.sum()
+        for axis, k in (("yaw", 0), ("pitch", 1)):
+            shares = np.bincount(flat[:, k], minlength=7) / len(flat)
+            assert entry[axis] == pytest.approx(shares, abs=1e-4)
+        assert entry["yaw_tv_to_expert"] is None  # no expert flown
+        runs = df[df.method == method]
+        assert entry["pitch_max_deg"] == pytest.approx(runs.pitch_max_deg.max())
+        assert ((runs.pitch_extreme_share >= 0) & (runs.pitch_extreme_share <= 1)).all()
+    assert "## Yaw and pitch classes flown" in (out / "report.md").read_text()
+
+
+def test_class_summary_distance_to_the_expert():
+    def run(method, site, pitch):
+        acts = np.stack([np.full(len(pitch), 3), pitch], axis=1).astype(np.int8)
+        return {"row": {"method": method, "site": site, "pitch_max_deg": 5.0}, "actions": acts}
+
+    results = [
+        run("expert", "a", np.array([3, 3, 2, 4])),
+        run("expert", "b", np.array([3, 3])),
+        run("porpoise", "a", np.array([0, 6, 0, 6])),
+        run("porpoise", "b", np.array([3, 3])),
+    ]
+    classes = bench.class_summary(results, ["porpoise", "expert"])
+    assert list(classes) == ["porpoise", "expert"]
+    p = classes["porpoise"]
+    assert p["pitch_extreme_share"] == pytest.approx(4 / 6)
+    assert p["pitch_flip_share"] == pytest.approx(3 / 4)  # 3 flips of 4 consecutive pairs
+    assert p["pitch_tv_to_expert"] == pytest.approx((1.0 + 0.0) / 2)  # disjoint on a, same on b
+    assert p["yaw_tv_to_expert"] == 0.0 and classes["expert"]["pitch_tv_to_expert"] == 0.0
 
 
 def test_rerun_replaces_a_previous_result(world, tmp_path):

@@ -87,7 +87,7 @@ def test_wall_across_the_whole_view_climbs_and_turns_hard():
     depth, seg = frame(boxes=[(3.0, 5.0, -30.0, 30.0, 8.0)])
     d = expert().decide(depth, seg, 0.0)
     assert d.action.yaw_class in (0, 6)
-    assert d.action.pitch_class < CENTER_CLASS  # nose up
+    assert d.action.pitch_class == 0  # every path blocked: nose up at once, past the easing
     assert "blocked" in d.reason
 
 
@@ -122,9 +122,23 @@ def test_pitch_and_altitude_estimated_from_the_seabed_without_attitude():
     d = expert().decide(*frame(altitude=4.0, pitch_deg=-10.0), None)
     assert d.altitude_m == pytest.approx(4.0, rel=0.03)
     assert math.degrees(d.pitch_rad) == pytest.approx(-10.0, abs=0.5)
-    assert d.action.pitch_class == 0  # too low and nose down: pitch up as far as it goes
-    d = expert().decide(*frame(altitude=6.0, pitch_deg=-10.0), None)
+    assert d.action.pitch_class == 2  # too low and nose down: ease the nose up, one class
+    assert expert(max_pitch_step=3).label(*frame(altitude=4.0, pitch_deg=-10.0)).pitch_class == 0
+    d = expert(max_pitch_step=3).decide(*frame(altitude=6.0, pitch_deg=-10.0), None)
     assert d.action.pitch_class == 5  # too high: the target pitch is atan(-1/3) ≈ -18°
+
+
+def test_pitch_eases_one_class_a_period_unless_every_path_is_blocked():
+    """Far below the survey altitude the target is +20°, yet the label is one class up (5°);
+    the ±15° classes are only for a climb over an obstacle that blocks every path."""
+    low = expert().decide(*frame(altitude=2.0), 0.0)
+    assert low.action.pitch_class == CENTER_CLASS - 1
+    assert expert(max_pitch_step=2).label(*frame(altitude=2.0), 0.0).pitch_class == 1
+    high = expert().label(*frame(altitude=9.0, pitch_deg=10.0), math.radians(10.0))
+    assert high.pitch_class == CENTER_CLASS + 1
+    for bad in (0, 4, 1.5, True):
+        with pytest.raises(UivnavError, match="max_pitch_step"):
+            ExpertConfig(max_pitch_step=bad)
 
 
 def test_frame_of_another_size_uses_the_same_field_of_view():

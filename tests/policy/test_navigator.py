@@ -10,6 +10,7 @@ from uivnav.errors import UivnavError
 from uivnav.perception.infer import Perception
 from uivnav.perception.ir import segdepth
 from uivnav.policy.controllers import NavigatorController
+from uivnav.policy.meta import DecisionRule, choose_classes
 from uivnav.policy.model import PolicyConfig, PolicyMeta, PolicyNet
 from uivnav.policy.navigator import Navigator
 from uivnav.policy.onnx_policy import PolicySession, export_onnx
@@ -52,7 +53,7 @@ def test_act_runs_the_pipeline_and_records_ir_and_probs(policy_path):
     action = nav.act(RGB)
     assert np.array_equal(nav.last_ir, segdepth(depth, seg))
     yaw, pitch = nav.last_probs
-    assert action == Action(int(yaw.argmax()), int(pitch.argmax()))
+    assert action == Action(int(yaw.argmax()), int(choose_classes(pitch, "expectation")))
     p_yaw, p_pitch = (p[0] for p in PolicySession(policy_path).probs(nav.last_ir))
     assert np.allclose(yaw, p_yaw) and np.allclose(pitch, p_pitch)
     assert nav.act_ir(nav.last_ir) == action and nav.act_depth_seg(depth, seg) == action
@@ -64,7 +65,8 @@ def test_expectation_mode_and_temporal_smoothing(policy_path):
     session = PolicySession(policy_path)
     p1 = [p[0] for p in session.probs(segdepth(d1, s1))]
     p2 = [p[0] for p in session.probs(segdepth(d2, s2))]
-    nav = Navigator(FakePerception(d1, s1), session, mode="expectation", smoothing=0.7)
+    rule = DecisionRule(yaw="expectation", pitch="expectation")
+    nav = Navigator(FakePerception(d1, s1), session, rule, smoothing=0.7)
     nav.act_depth_seg(d1, s1)
     action = nav.act_depth_seg(d2, s2)
     for got, a, b in zip(nav.last_probs, p1, p2, strict=True):
@@ -74,6 +76,34 @@ def test_expectation_mode_and_temporal_smoothing(policy_path):
     nav.reset()
     nav.act_depth_seg(d2, s2)
     assert np.allclose(nav.last_probs[0], p2[0])  # reset forgets the filter state
+
+
+def test_the_policy_decision_rule_travels_with_it_and_can_be_overridden(policy_path, tmp_path):
+    """A policy exported with argmax pitch flies argmax pitch; the Navigator can override it."""
+    model, meta = PolicyNet(PolicyConfig()), PolicyMeta()
+    torch.manual_seed(0)
+    argmax = tmp_path / "argmax.onnx"
+    export_onnx(model.eval(), PolicyMeta(decision=DecisionRule(pitch="argmax")), argmax)
+    assert PolicySession(argmax).meta.decision == DecisionRule("argmax", "argmax")
+    assert meta.decision == DecisionRule("argmax", "expectation")
+    depth, seg = _frame(4)
+    nav = Navigator(FakePerception(depth, seg), argmax)
+    action = nav.act(RGB)
+    assert action.pitch_class == int(nav.last_probs[1].argmax())
+    nav = Navigator(FakePerception(depth, seg), argmax, DecisionRule(pitch="expectation"))
+    assert nav.act(RGB).pitch_class == int(choose_classes(nav.last_probs[1], "expectation"))
+
+
+def test_choose_classes_and_bad_decision_rules():
+    broad = np.array([0.4, 0.1, 0.1, 0.05, 0.05, 0.1, 0.2])  # a broad belief, heavy at the ends
+    assert choose_classes(broad, "argmax") == 0
+    assert choose_classes(broad, "expectation") == 2  # Σ k·p = 2.35
+    assert choose_classes(np.eye(7), "expectation").tolist() == list(range(7))
+    for bad in ("mode", "", None):
+        with pytest.raises(UivnavError, match="pitch decision must be one of"):
+            DecisionRule(pitch=bad)
+    with pytest.raises(UivnavError, match="decision must be a DecisionRule"):
+        Navigator(FakePerception(*_frame()), PolicySession.__new__(PolicySession), "argmax")
 
 
 def test_depth_and_seg_of_another_size_are_resized(policy_path):

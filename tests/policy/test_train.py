@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from uivnav.errors import UivnavError
+from uivnav.policy.meta import DecisionRule
 from uivnav.policy.model import load_checkpoint
 from uivnav.policy.train import TrainConfig, train_policy
 
@@ -14,7 +15,11 @@ def _cfg(ds, out, **kw):
 
 
 def test_tiny_training_learns_the_rule_above_chance(rule_dataset, tmp_path):
-    res = train_policy(_cfg(rule_dataset, tmp_path / "run", epochs=4, command="uivnav test"))
+    # the rule's pitch labels are 3 classes apart and a 4-epoch posterior is still soft, so its
+    # expected class falls between them: learning is scored on the most probable class
+    argmax = DecisionRule("argmax", "argmax")
+    cfg = _cfg(rule_dataset, tmp_path / "run", epochs=4, command="uivnav test", decision=argmax)
+    res = train_policy(cfg)
     m = res.metrics
     # chance is 1/7 per axis (the majority class is ~1/2); the rule is learnt well above both
     assert m["yaw_exact"] >= 0.8 and m["pitch_exact"] >= 0.8, m
@@ -25,6 +30,7 @@ def test_tiny_training_learns_the_rule_above_chance(rule_dataset, tmp_path):
         assert (out / name).is_file(), name
     _, meta = load_checkpoint(out / "policy.pt")
     assert meta.training["command"] == "uivnav test"
+    assert meta.decision == argmax and meta.training["decision"] == argmax.to_dict()
     assert meta.training["data"]["train_frames"] + meta.training["data"]["val_frames"] == 96
     assert meta.metrics["yaw_exact"] == m["yaw_exact"]
     summary = json.loads((out / "metrics.json").read_text())

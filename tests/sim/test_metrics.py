@@ -7,7 +7,7 @@ import pytest
 
 from uivnav.errors import UivnavError
 from uivnav.sim.camera import CameraConfig
-from uivnav.sim.metrics import MetricsAccumulator, footprint_half_width, in_view
+from uivnav.sim.metrics import MetricsAccumulator, footprint_half_width, in_view, pitch_metrics
 from uivnav.sim.vehicle import Pose, StepResult
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap, StartPose
 
@@ -202,3 +202,15 @@ def test_distance_outside_the_map_is_measured(half_ooi_site):
     m = acc.summary()
     assert m["outside_m"] == pytest.approx(3.0) and m["path_length_m"] == pytest.approx(5.0)
     assert m["ooi_distance_m"] == pytest.approx(2.0)  # beyond the map is sand
+
+
+def test_pitch_metrics_count_extremes_flips_and_the_largest_pitch():
+    actions = np.array([[3, 3], [3, 0], [3, 6], [3, 4], [3, 0]])
+    poses = np.zeros((6, 5))
+    poses[2, 4], poses[3, 4] = np.radians(15.0), np.radians(-12.0)
+    m = pitch_metrics(actions, poses)
+    assert m["pitch_extreme_share"] == pytest.approx(3 / 5)
+    assert m["pitch_flip_share"] == pytest.approx(2 / 4)  # 0→6 and 4→0; 3→0 is 3 classes
+    assert m["pitch_max_deg"] == pytest.approx(15.0)
+    empty = pitch_metrics(np.zeros((0, 2)), poses[:1])
+    assert empty["pitch_extreme_share"] is None and empty["pitch_flip_share"] is None

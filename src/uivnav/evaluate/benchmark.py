@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uivnav.actions import N_CLASSES
 from uivnav.errors import UivnavError, require_budget
 from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
 from uivnav.files import atomic_folder
@@ -70,6 +71,9 @@ METRIC_COLUMNS = (
     "collisions",
     "steps",
     "shield_interventions",
+    "pitch_extreme_share",
+    "pitch_flip_share",
+    "pitch_max_deg",
 )
 CURVE_COLUMNS = ("site", "method", "seed", "distance_m", "ooi_imaged_share")
 CSV_COLUMNS = (
@@ -582,6 +586,50 @@ def summarise(rows: list[dict], sites, specs, cfg: BenchmarkConfig) -> dict:
     return summary
 
 
+def class_summary(results: list[dict], order: list[str]) -> dict:
+    """Per method, the yaw and pitch classes flown: the share of control periods in each class
+    over every run, the pitch-flip share over all consecutive periods, the largest pitch, and
+    how far each histogram is from the expert's (total variation, ½ Σ |p − q|, per site, then
+    averaged over the sites both flew; None without an expert)."""
+    from uivnav.sim.metrics import PITCH_FLIP_CLASSES
+
+    def shares(acts: list[np.ndarray], axis: int) -> np.ndarray:
+        flat = np.concatenate([a.reshape(-1, 2)[:, axis] for a in acts]).astype(np.int64)
+        counts = np.bincount(flat, minlength=N_CLASSES)[:N_CLASSES].astype(float)
+        return counts / max(counts.sum(), 1.0)
+
+    flown: dict = {}
+    for r in results:
+        flown.setdefault(r["row"]["method"], {}).setdefault(r["row"]["site"], []).append(r)
+    out = {}
+    for name in (m for m in order if m in flown):
+        runs = [r for site in flown[name].values() for r in site]
+        acts = [r["actions"] for r in runs]
+        pitch = [a.reshape(-1, 2)[:, 1].astype(np.int64) for a in acts]
+        pairs = sum(max(len(p) - 1, 0) for p in pitch)
+        flips = sum(int((np.abs(np.diff(p)) >= PITCH_FLIP_CLASSES).sum()) for p in pitch)
+        entry = {
+            "periods": int(sum(len(p) for p in pitch)),
+            "yaw": shares(acts, 0).round(4).tolist(),
+            "pitch": shares(acts, 1).round(4).tolist(),
+            "pitch_extreme_share": float(shares(acts, 1)[[0, N_CLASSES - 1]].sum()),
+            "pitch_flip_share": flips / pairs if pairs else None,
+            "pitch_max_deg": max(float(r["row"]["pitch_max_deg"]) for r in runs),
+        }
+        for axis, k in (("yaw", 0), ("pitch", 1)):
+            tv = [
+                0.5 * float(np.abs(
+                    shares([r["actions"] for r in mine], k)
+                    - shares([r["actions"] for r in flown["expert"][site]], k)
+                ).sum())
+                for site, mine in flown[name].items()
+                if site in flown.get("expert", {})
+            ]  # fmt: skip
+            entry[f"{axis}_tv_to_expert"] = float(np.mean(tv)) if tv else None
+        out[name] = entry
+    return out
+
+
 def _mean_std(col: str, values: np.ndarray) -> dict:
     """Mean and std of one metric over a method's runs on a site, over the runs where it is
     defined (NaN: a collided run's fraction, a share on a site without OOI, a share never
@@ -610,6 +658,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict:
         )
         rows = [r["row"] for r in results]
         summary = summarise(rows, sites, specs, cfg)
+        summary["classes"] = class_summary(results, [s.name for s in specs])
         _write(tmp, results, rows, summary, sites, specs, cfg)
         owner.unlink()  # not part of the result
     return summary
@@ -620,6 +669,7 @@ def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig
 
     from uivnav.evaluate.plots import (
         plot_bars,
+        plot_class_histograms,
         plot_coverage,
         plot_trajectories,
         plot_trajectory_grid,
@@ -666,4 +716,7 @@ def _write(tmp: Path, results, rows, summary, sites, specs, cfg: BenchmarkConfig
     )
     plot_bars(summary, [s.name for s in specs], tmp / "bars.png")
     plot_coverage(summary, results, [s.name for s in specs], tmp / "coverage.png")
+    plot_class_histograms(
+        summary, [s.name for s in specs], cfg.vehicle.actions, tmp / "classes.png"
+    )
     write_report(tmp / "report.md", summary, [s.name for s in specs], figures, cfg)

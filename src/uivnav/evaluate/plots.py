@@ -1,7 +1,8 @@
 """Benchmark figures: trajectories over the top-down map (the paper's Fig. 4), bar charts of
 distance travelled, distance over OOI and OOI fraction per method (the paper's Fig. 5) and
-coverage curves (OOI imaged share against distance flown). Every figure names its budget and
-carries its own keys, so it reads without the report."""
+coverage curves (OOI imaged share against distance flown) and each method's yaw and pitch
+class histograms. Every figure names its budget and carries its own keys, so it reads without the
+report."""
 
 from __future__ import annotations
 
@@ -270,6 +271,50 @@ def plot_coverage(summary: dict, results: list[dict], order: list[str], path: Pa
         fontsize=10,
     )
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    fig.savefig(path, dpi=90)
+
+
+def plot_class_histograms(summary: dict, order: list[str], actions, path: Path) -> None:
+    """Per method (rows), the share of control periods flown in each yaw and pitch class over
+    every run (``summary["classes"]``), with the pitch-flip share and the distance from the
+    expert's histogram: a policy that imitates its teacher has the expert's histograms; a
+    porpoising one piles on the ±15° pitch classes."""
+    from uivnav.actions import N_CLASSES
+
+    classes = summary.get("classes") or {}
+    methods = [m for m in order if m in classes]
+    if not methods:
+        return
+    budgets = sorted({round(e["budget_m"]) for e in summary["sites"].values()})
+    fig = Figure(figsize=(9.0, 1.55 * len(methods) + 1.2))
+    FigureCanvasAgg(fig)
+    labels = {"yaw": actions.yaw_labels(), "pitch": actions.pitch_labels()}
+    for i, name in enumerate(methods):
+        entry = classes[name]
+        for j, axis in enumerate(("yaw", "pitch")):
+            ax = fig.add_subplot(len(methods), 2, 2 * i + j + 1)
+            ax.bar(np.arange(N_CLASSES), entry[axis], color=method_colour(name, order))
+            ax.set_ylim(0, 1.0)
+            ax.set_xticks(np.arange(N_CLASSES))
+            ax.set_xticklabels(labels[axis] if i == len(methods) - 1 else [], fontsize=7)
+            ax.tick_params(axis="y", labelsize=7)
+            ax.grid(axis="y", alpha=0.3)
+            title = f"{name}: {axis} ({entry['periods']} periods)"
+            if axis == "pitch" and entry["pitch_flip_share"] is not None:
+                title += f", flips {entry['pitch_flip_share']:.0%}"
+            tv = entry[f"{axis}_tv_to_expert"]
+            if tv is not None and name != "expert":
+                title += f", {tv:.2f} from expert's"
+            ax.set_title(title, fontsize=8)
+            if j == 0:
+                ax.set_ylabel("share of periods", fontsize=7)
+    fig.suptitle(
+        "Yaw and pitch classes flown per control period (every site and seed; budget "
+        f"{', '.join(map(str, budgets))} m). Flips: consecutive periods ≥ 4 pitch classes "
+        "apart; from expert's: total variation to its histogram, per site",
+        fontsize=8,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path, dpi=90)
 
 

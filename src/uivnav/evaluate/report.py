@@ -85,6 +85,34 @@ def _uivnav_section(summary: dict) -> list[str]:
     ]
 
 
+def _classes_section(summary: dict, order: list[str]) -> list[str]:
+    classes = summary.get("classes") or {}
+    if not classes:
+        return []
+    lines = [
+        "## Yaw and pitch classes flown",
+        "",
+        "Over every site and seed, per control period: *±15°* the share flown in pitch class 0 "
+        "or 6, *flips* the share of consecutive periods whose pitch classes differ by 4 or more "
+        "(porpoising), *max pitch* the largest body pitch; *from expert's* the total variation "
+        "between the method's class histogram and the expert's, per site, averaged (0: the same "
+        "histogram, 1: disjoint). metrics.csv has `pitch_extreme_share`, `pitch_flip_share` and "
+        "`pitch_max_deg` per run.",
+        "",
+        "| method | periods | pitch ±15° | flips | max pitch (°) | yaw from expert's "
+        "| pitch from expert's |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in (m for m in order if m in classes):
+        c = classes[name]
+        lines.append(
+            f"| {name} | {c['periods']} | {_num(c['pitch_extreme_share'], '.1%')} "
+            f"| {_num(c['pitch_flip_share'], '.1%')} | {c['pitch_max_deg']:.0f} "
+            f"| {_num(c['yaw_tv_to_expert'], '.2f')} | {_num(c['pitch_tv_to_expert'], '.2f')} |"
+        )
+    return [*lines, "", "![classes](classes.png)", ""]
+
+
 def write_report(path: Path, summary: dict, order: list[str], figures: list[str], cfg) -> None:
     """Write the markdown report (``cfg`` is the :class:`BenchmarkConfig`)."""
     budget = (
@@ -181,4 +209,5 @@ def write_report(path: Path, summary: dict, order: list[str], figures: list[str]
         "![coverage](coverage.png)",
         "",
     ]
+    lines += _classes_section(summary, order)
     path.write_text("\n".join(lines))

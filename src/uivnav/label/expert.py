@@ -56,7 +56,11 @@ The yaw class it labels is the turn it takes. ``confined=False`` is the cruise-o
 **Pitch** holds the survey altitude: the target pitch is ``atan((target − altitude) /
 (climb_steps · step_m))`` clipped to ±``max_pitch_deg``, +``max_pitch_deg`` when every path is
 blocked, level when the altitude is unknown; the pitch class is the change from the current
-pitch to it, to the nearest class. Turning in place it holds the altitude (no climb).
+pitch to it, to the nearest class, at most ``max_pitch_step`` classes (5°) a period unless every
+path is blocked — the nose eased towards the target as the expert flies it itself, so frames
+far from the survey altitude (most of a behaviour-cloning set, and DAgger's states) are not
+labelled with the ±15° classes it never flies (docs/policy.md, "Pitch"). Turning in place it
+holds the altitude (no climb).
 """
 
 from __future__ import annotations
@@ -100,6 +104,9 @@ class ExpertConfig:
     search: str = "left"  # with no OOI in view: left | right (sweep) | straight
     max_pitch_deg: float = 20.0  # largest target pitch, deg
     climb_steps: float = 3.0  # periods to regain the survey altitude
+    # largest pitch change a period while the way is free, in classes (a diver eases the nose
+    # towards the target pitch; every path blocked: it climbs at once)
+    max_pitch_step: int = 1
     pixel_stride: int = 2  # use every n-th pixel of the frame
     confined: bool = True  # slow, stop and turn in place before walls (False: cruise only)
     period_s: float = 2.0  # control period (s): step_m / period_s is the cruise speed
@@ -140,6 +147,12 @@ class ExpertConfig:
             raise UivnavError(f"expert search must be one of {SEARCH_MODES}, got {self.search!r}")
         if not 0 < self.max_pitch_deg <= 60:
             raise UivnavError(f"expert max_pitch_deg must be in (0, 60], got {self.max_pitch_deg}")
+        step = self.max_pitch_step
+        if isinstance(step, bool) or not isinstance(step, int) or not 1 <= step <= 3:
+            raise UivnavError(
+                f"expert max_pitch_step must be an integer in 1..3 classes, "
+                f"got {self.max_pitch_step!r}"
+            )
         if not 1 <= self.pixel_stride <= 16:
             raise UivnavError(f"expert pixel_stride must be in 1..16, got {self.pixel_stride}")
 
@@ -389,7 +402,11 @@ class Expert:
         else:
             error = cfg.target_altitude_m - altitude
             target = float(np.clip(math.atan2(error, cfg.climb_steps * cfg.step_m), -limit, limit))
-        return self.actions.pitch_class_for(target - pitch)
+        chosen = self.actions.pitch_class_for(target - pitch)
+        if blocked:
+            return chosen
+        step = cfg.max_pitch_step
+        return int(np.clip(chosen, CENTER_CLASS - step, CENTER_CLASS + step))
 
 
 def _clearance(points: np.ndarray, bearings: np.ndarray, half_width: float, far: float):

@@ -12,6 +12,7 @@ from pathlib import Path
 from uivnav.actions import Action
 from uivnav.errors import UivnavError
 from uivnav.perception.memory import MemoryConfig, SurveyMemory
+from uivnav.policy.meta import DecisionRule
 from uivnav.policy.navigator import MODELS_DIR, Navigator, read_manifest
 from uivnav.policy.onnx_policy import PolicySession
 from uivnav.policy.shield import Shield, ShieldConfig
@@ -40,7 +41,7 @@ class NavigatorController:
 
     @classmethod
     def ground_truth_ir(
-        cls, policy: PolicySession | str | Path, mode: str = "argmax", smoothing: float = 0.0
+        cls, policy: PolicySession | str | Path, decision: DecisionRule | None = None
     ) -> NavigatorController:
         """The ``uivnav-gt-ir`` controller: ground-truth IR into the policy."""
         from uivnav.perception.infer import Perception
@@ -48,7 +49,7 @@ class NavigatorController:
         session = policy if isinstance(policy, PolicySession) else PolicySession(policy)
         ir = session.meta.ir
         perception = Perception.ground_truth(ir.max_depth_m, ir.cmap)
-        return cls(Navigator(perception, session, mode, smoothing), "uivnav-gt-ir")
+        return cls(Navigator(perception, session, decision), "uivnav-gt-ir")
 
     def reset(self, prior, start, vehicle, rng) -> None:
         if vehicle.actions != self.navigator.actions:

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from uivnav.actions import ActionTable
+import numpy as np
+
+from uivnav.actions import N_CLASSES, ActionTable
 from uivnav.errors import UivnavError, require_positive
 from uivnav.perception.ir import DEFAULT_CMAP
 
@@ -16,6 +18,7 @@ BACKBONES = ("small_cnn", "mobilenet_v3_small", "resnet18", "resnet50")
 DEFAULT_BACKBONE = "small_cnn"
 CHECKPOINT_KIND = "uivnav-policy"
 CHECKPOINT_VERSION = 1
+DECISIONS = ("argmax", "expectation")
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,39 @@ class IRSpec:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class DecisionRule:
+    """How each head's class probabilities become the class flown (docs/policy.md, "Pitch").
+
+    ``argmax``: the most probable class. ``expectation``: the expected class ``Σ k·p_k``,
+    rounded — the angle change that misses the head's belief by the least squared angle. Pitch
+    uses ``expectation``: its classes are changes of a held attitude, and the argmax of a broad
+    pitch belief is one of the clipped ±15° classes, which overshoots by twice and porpoises.
+    """
+
+    yaw: str = "argmax"  # yaw head's rule: argmax | expectation
+    pitch: str = "expectation"  # pitch head's rule: argmax | expectation
+
+    def __post_init__(self) -> None:
+        for axis in ("yaw", "pitch"):
+            if getattr(self, axis) not in DECISIONS:
+                raise UivnavError(
+                    f"{axis} decision must be one of {DECISIONS}, got {getattr(self, axis)!r}"
+                )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def choose_classes(probs: np.ndarray, rule: str) -> np.ndarray:
+    """Class probabilities ``(N, 7)`` (or ``(7,)``) → the classes ``rule`` flies."""
+    p = np.asarray(probs, dtype=np.float64)
+    if rule == "argmax":
+        return np.argmax(p, axis=-1)
+    expected = p @ np.arange(N_CLASSES) / p.sum(axis=-1)
+    return np.clip(np.rint(expected), 0, N_CLASSES - 1).astype(np.int64)
+
+
 @dataclass
 class PolicyMeta:
     """Everything a policy checkpoint (and its ONNX export) carries besides the weights."""
@@ -75,6 +111,7 @@ class PolicyMeta:
     actions: ActionTable = field(default_factory=ActionTable)
     training: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
+    decision: DecisionRule = field(default_factory=DecisionRule)
 
     def to_dict(self) -> dict:
         return {
@@ -89,6 +126,7 @@ class PolicyMeta:
             },
             "training": self.training,
             "metrics": self.metrics,
+            "decision": self.decision.to_dict(),
         }
 
     @classmethod
@@ -105,6 +143,7 @@ class PolicyMeta:
                 ActionTable(**d["actions"]),
                 dict(d.get("training", {})),
                 dict(d.get("metrics", {})),
+                DecisionRule(**d.get("decision", {})),
             )
         except (KeyError, TypeError) as exc:
             raise UivnavError(f"{source}: malformed policy metadata ({exc})") from exc

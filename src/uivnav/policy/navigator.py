@@ -12,9 +12,10 @@ The IR is always built with the *policy's* colormap and depth scale (recorded in
 checkpoint), at the policy's input size: depth/seg of another size (same aspect ratio) are
 resized first (depth by area averaging, seg by nearest neighbour).
 
-``mode="argmax"`` takes the most probable class per axis; ``mode="expectation"`` rounds the
-expected class ``Σ k·p_k`` (a softer choice between neighbouring angles). ``smoothing = α``
-filters the class probabilities over time, ``p_t = α·p_{t−1} + (1 − α)·p``.
+Each head's probabilities become a class by the policy's own decision rule
+(:class:`~uivnav.policy.meta.DecisionRule`, kept in its metadata: argmax for yaw, the rounded
+expected class for pitch); ``decision=`` overrides it. ``smoothing = α`` filters the class
+probabilities over time, ``p_t = α·p_{t−1} + (1 − α)·p``.
 
 A :class:`~uivnav.perception.memory.SurveyMemory` (``memory=``) makes the IR the *seen*
 variant: OOI the memory holds as imaged is drawn as background, so the policy goes to new OOI.
@@ -31,17 +32,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uivnav.actions import HOLD, N_CLASSES, Action
+from uivnav.actions import HOLD, Action
 from uivnav.errors import UivnavError
 from uivnav.perception.ir import segdepth
 from uivnav.perception.memory import SurveyMemory
+from uivnav.policy.meta import DecisionRule, choose_classes
 from uivnav.policy.onnx_policy import PolicySession
 from uivnav.policy.shield import Shield
 from uivnav.sensors import Attitude
 
 log = logging.getLogger(__name__)
 
-MODES = ("argmax", "expectation")
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 MANIFEST = "manifest.json"
 
@@ -57,18 +58,19 @@ class Navigator:
         self,
         perception,
         policy: PolicySession | str | Path,
-        mode: str = "argmax",
+        decision: DecisionRule | None = None,
         smoothing: float = 0.0,
         memory: SurveyMemory | None = None,
         shield: Shield | None = None,
     ) -> None:
-        if mode not in MODES:
-            raise UivnavError(f"navigator mode must be one of {MODES}, got {mode!r}")
+        if decision is not None and not isinstance(decision, DecisionRule):
+            raise UivnavError(f"navigator decision must be a DecisionRule, got {decision!r}")
         if not 0.0 <= smoothing < 1.0:
             raise UivnavError(f"navigator smoothing must be in [0, 1), got {smoothing!r}")
         self.perception = perception
         self.policy = policy if isinstance(policy, PolicySession) else PolicySession(policy)
-        self.mode, self.smoothing = mode, float(smoothing)
+        self.decision = decision or self.policy.meta.decision
+        self.smoothing = float(smoothing)
         self.memory = memory
         self.shield = shield
         self.ir_spec = self.policy.meta.ir
@@ -82,7 +84,7 @@ class Navigator:
     def default(
         cls,
         ooi: str = "oyster",
-        mode: str = "argmax",
+        decision: DecisionRule | None = None,
         smoothing: float = 0.0,
         threads: int = 1,
         models_dir: str | Path = MODELS_DIR,
@@ -105,7 +107,7 @@ class Navigator:
         ``uivnav`` fly with).
         """
         policy, perception = shipped_models(ooi, threads, models_dir)
-        return cls(perception, policy, mode, smoothing, memory, shield)
+        return cls(perception, policy, decision, smoothing, memory, shield)
 
     def reset(self) -> None:
         """Forget the temporal smoothing state, the last frame and the memory (start of a run,
@@ -264,12 +266,8 @@ class Navigator:
             pitch = a * self._state[1] + (1 - a) * pitch
         self._state = (yaw, pitch)
         self.last_ir, self.last_probs = ir, (yaw, pitch)
-        return Action(self._choose(yaw), self._choose(pitch))
-
-    def _choose(self, p: np.ndarray) -> int:
-        if self.mode == "argmax":
-            return int(np.argmax(p))
-        return int(np.clip(np.rint(float(np.dot(np.arange(N_CLASSES), p))), 0, N_CLASSES - 1))
+        rule = self.decision
+        return Action(int(choose_classes(yaw, rule.yaw)), int(choose_classes(pitch, rule.pitch)))
 
     def _hold(self, reason: str) -> Action:
         self.bad_frames += 1

@@ -26,6 +26,7 @@ from uivnav.parallel.ddp import setup
 from uivnav.perception.finetune import calibrate_batchnorm
 from uivnav.policy.data import PolicyData, flip_batch, load_dataset, split
 from uivnav.policy.loss import LossConfig, policy_loss
+from uivnav.policy.meta import DecisionRule, choose_classes
 from uivnav.policy.model import (
     BACKBONES,
     DEFAULT_BACKBONE,
@@ -70,6 +71,8 @@ class TrainConfig:
     init: str | None = None  # fine-tune from this policy: a checkpoint (.pt) or an export (.onnx)
     annotator: str | None = None  # train on this annotator's labels only (default: all)
     loss: LossConfig = field(default_factory=LossConfig)
+    # how each head's probabilities become the class flown (kept in the policy's metadata)
+    decision: DecisionRule = field(default_factory=DecisionRule)
     ir: IRSpec = field(default_factory=IRSpec)
     actions: ActionTable = field(default_factory=ActionTable)
     threads: int | None = None  # torch CPU threads
@@ -113,8 +116,16 @@ class TrainResult:
     history: list[dict]
 
 
-def evaluate(model: PolicyNet, data: PolicyData, loss_cfg: LossConfig, device: str) -> dict:
-    """Validation loss and per-axis accuracy (exact and within ±1 class), plus predictions."""
+def evaluate(
+    model: PolicyNet,
+    data: PolicyData,
+    loss_cfg: LossConfig,
+    device: str,
+    decision: DecisionRule | None = None,
+) -> dict:
+    """Validation loss and per-axis accuracy (exact and within ±1 class) of the classes the
+    ``decision`` rule flies (default: :class:`DecisionRule`'s), plus those classes."""
+    decision = decision or DecisionRule()
     model.eval()
     preds = {"yaw": [], "pitch": []}
     total, n = 0.0, len(data)
@@ -125,8 +136,9 @@ def evaluate(model: PolicyNet, data: PolicyData, loss_cfg: LossConfig, device: s
             y = torch.from_numpy(data.yaw[i : i + 256]).to(device)
             p = torch.from_numpy(data.pitch[i : i + 256]).to(device)
             total += float(policy_loss(yl, pl, y, p, loss_cfg)) * len(y)
-            preds["yaw"].append(yl.argmax(1).cpu().numpy())
-            preds["pitch"].append(pl.argmax(1).cpu().numpy())
+            for axis, logits in (("yaw", yl), ("pitch", pl)):
+                probs = torch.softmax(logits.float(), 1).cpu().numpy()
+                preds[axis].append(choose_classes(probs, getattr(decision, axis)))
     out = {"val_loss": total / n}
     for axis, truth in (("yaw", data.yaw), ("pitch", data.pitch)):
         pred = np.concatenate(preds[axis])
@@ -268,6 +280,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         "init": cfg.init,
         "annotator": cfg.annotator,
         "loss": cfg.loss.to_dict(),
+        "decision": cfg.decision.to_dict(),
     }
     if cfg.resume:  # a resumed run must continue the same training, or its weights differ
         stored = src_meta.training
@@ -275,7 +288,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         if changed:
             was = ", ".join(f"{k}={stored[k]!r} (now {training[k]!r})" for k in changed)
             raise UivnavError(f"cannot resume {str(source)!r} with other settings: {was}")
-    meta = PolicyMeta(model.config, ir_spec, actions, training, {})
+    meta = PolicyMeta(model.config, ir_spec, actions, training, {}, cfg.decision)
     n = len(train)
     for epoch in range(start_epoch, cfg.epochs):
         gen = torch.Generator().manual_seed(cfg.seed * 100003 + epoch)
@@ -312,7 +325,7 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
         if not ctx.main:  # rank 0 alone evaluates and writes; the others wait for its files
             ctx.barrier()
             continue
-        ev = evaluate(model, val, cfg.loss, device)
+        ev = evaluate(model, val, cfg.loss, device, cfg.decision)
         row = {"epoch": epoch + 1, "train_loss": running / seen}
         row |= {k: v for k, v in ev.items() if not k.startswith("_")}
         history.append(row)
@@ -344,7 +357,8 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
     from uivnav.policy.onnx_policy import export_onnx
 
     best_model, best_meta = load_checkpoint(out / "policy.pt")
-    _confusions(out, val, evaluate(best_model, val, cfg.loss, "cpu"), actions, best["epoch"])
+    best_ev = evaluate(best_model, val, cfg.loss, "cpu", cfg.decision)
+    _confusions(out, val, best_ev, actions, best["epoch"])
     onnx_path = export_onnx(best_model, best_meta, out / "policy.onnx")
     pd.DataFrame(history).to_csv(out / "history.csv.tmp", index=False)
     os.replace(out / "history.csv.tmp", out / "history.csv")

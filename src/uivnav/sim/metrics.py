@@ -14,6 +14,8 @@
 * ``distance_to_50_m`` / ``_80_m`` / ``_90_m``: ground track flown when the imaged share first
   reached 50 / 80 / 90 % (None when never); :attr:`MetricsAccumulator.curve` holds the curve.
 * ``collisions``, ``out_of_site`` (steps that swept beyond the map), ``steps``.
+* ``pitch_extreme_share`` / ``pitch_flip_share`` / ``pitch_max_deg`` (:func:`pitch_metrics`):
+  how the run pitched, per control period — porpoising shows as extremes and flips.
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ import math
 import numpy as np
 from numba import njit
 
+from uivnav.actions import N_CLASSES
 from uivnav.errors import require_budget, require_positive
 from uivnav.sim.camera import CameraConfig, camera_to_world
 from uivnav.sim.vehicle import Pose, StepResult
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap
 
 SHARE_MILESTONES = (50, 80, 90)  # distance_to_{p}_m: ground track when p % of the OOI was imaged
+PITCH_FLIP_CLASSES = 4  # pitch_flip_share: consecutive periods whose pitch classes differ this much
 OCCLUSION_EPS_M = 0.02  # a line of sight passes this close over a surface and still sees past it
 
 
@@ -271,3 +275,19 @@ class MetricsAccumulator:
         view = self._seen.view()
         view.flags.writeable = False
         return view
+
+
+def pitch_metrics(actions: np.ndarray, poses: np.ndarray) -> dict:
+    """How a run pitched, per control period: ``pitch_extreme_share`` (periods with the hardest
+    pitch class, 0 or 6), ``pitch_flip_share`` (consecutive periods whose pitch classes differ
+    by :data:`PITCH_FLIP_CLASSES` or more: porpoising) and ``pitch_max_deg`` (the largest body
+    pitch flown, either sign). ``actions`` S×2 (yaw, pitch classes), ``poses`` (S+1)×5."""
+    pitch = np.asarray(actions, dtype=np.int64).reshape(-1, 2)[:, 1]
+    out: dict = {"pitch_extreme_share": None, "pitch_flip_share": None}
+    if len(pitch):
+        out["pitch_extreme_share"] = float(np.isin(pitch, (0, N_CLASSES - 1)).mean())
+    if len(pitch) > 1:
+        out["pitch_flip_share"] = float((np.abs(np.diff(pitch)) >= PITCH_FLIP_CLASSES).mean())
+    body = np.asarray(poses, dtype=np.float64).reshape(-1, 5)[:, 4]
+    out["pitch_max_deg"] = float(np.degrees(np.abs(body).max())) if len(body) else None
+    return out

@@ -16,7 +16,7 @@ from uivnav.errors import UivnavError, require_budget
 from uivnav.sensors import Attitude
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.controller import Controller, Observation, prior_knowledge
-from uivnav.sim.metrics import MetricsAccumulator
+from uivnav.sim.metrics import MetricsAccumulator, pitch_metrics
 from uivnav.sim.vehicle import VehicleConfig, start_pose, step
 from uivnav.sim.world import SiteMap
 
@@ -153,15 +153,17 @@ def fly(
         if budget_m is not None and distance >= budget_m:
             termination = "budget"
             break
+    poses, actions = np.array(poses), np.array(actions, dtype=np.int64).reshape(-1, 2)
     return RunResult(
         site=site.name,
         method=getattr(controller, "name", type(controller).__name__),
         seed=int(seed),
-        poses=np.array(poses),
+        poses=poses,
         path=np.vstack(paths),
-        actions=np.array(actions, dtype=np.int64).reshape(-1, 2),
+        actions=actions,
         metrics={
             **metrics.summary(),
+            **pitch_metrics(actions, poses),
             "shield_interventions": getattr(controller, "shield_interventions", None),
         },
         termination=termination,
