@@ -11,6 +11,7 @@ from uivnav.label.expert import Expert, ExpertConfig, ExpertController
 from uivnav.sim.camera import CameraConfig
 from uivnav.sim.controller import Controller, Observation
 from uivnav.sim.rollout import fly
+from uivnav.sim.scenarios import scenario
 from uivnav.sim.vehicle import Pose, VehicleConfig
 from uivnav.sim.world import OBSTACLE, OOI, SiteMap, StartPose
 
@@ -305,3 +306,13 @@ def test_in_a_tiny_tank_the_teacher_stops_turns_in_place_and_never_hits_the_wall
     # the cruise-only expert flies into that wall
     cruise = ExpertController(camera=cam, config=ExpertConfig(confined=False))
     assert fly(site, cruise, camera=cam, max_steps=40, seed=0).metrics["collisions"] == 1
+
+
+def test_easing_the_pitch_leaves_the_experts_own_flight_unchanged():
+    """The expert never pitched more than one class a period in its own flights, so easing its
+    labels changes only the frames it is shown off its path (behaviour cloning, DAgger)."""
+    site = scenario("e_shape")
+    eased = fly(site, ExpertController(), budget_m=40.0, seed=0)
+    full = fly(site, ExpertController(config=ExpertConfig(max_pitch_step=3)), budget_m=40.0, seed=0)
+    assert np.array_equal(eased.poses, full.poses) and np.array_equal(eased.actions, full.actions)
+    assert set(np.unique(eased.actions[:, 1])) <= {2, 3, 4}

@@ -26,8 +26,12 @@ def rule_frame(rng: np.random.Generator, left: bool, near: bool):
     return depth.astype(np.float32), seg, yaw, pitch
 
 
-def write_rule_dataset(root: Path, n: int, seed: int = 0, ir_every: int = 0, worlds: int = 4):
-    """A DESIGN.md dataset folder: depth/ + seg/ (+ ir/ for every ``ir_every``-th frame)."""
+def write_rule_dataset(
+    root: Path, n: int, seed: int = 0, ir_every: int = 0, worlds: int = 4, levelling=False
+):
+    """A DESIGN.md dataset folder: depth/ + seg/ (+ ir/ for every ``ir_every``-th frame).
+    ``levelling``: frames.csv gives each frame a pitch of ±10° and its pitch label levels it
+    (nose up → 5° down, class 4), which the IR does not show: only the attitude tells."""
     rng = np.random.default_rng(seed)
     for sub in ("depth", "seg", "ir"):
         (root / sub).mkdir(parents=True, exist_ok=True)
@@ -41,9 +45,11 @@ def write_rule_dataset(root: Path, n: int, seed: int = 0, ir_every: int = 0, wor
         Image.fromarray(seg).save(root / "seg" / f"{fid}.png")
         if ir_every and i % ir_every == 0:
             Image.fromarray(segdepth(depth, seg)).save(root / "ir" / f"{fid}.png")
-        frames.append(
-            {"frame_id": fid, "world": f"w{i % worlds}", "seed": seed, "width": W, "height": H}
-        )
+        row = {"frame_id": fid, "world": f"w{i % worlds}", "seed": seed, "width": W, "height": H}
+        if levelling:
+            up = bool(rng.random() < 0.5)
+            row["pitch_deg"], pitch = (10.0, 4) if up else (-10.0, 2)
+        frames.append(row)
         labels.append(make_label(fid, yaw, pitch, "expert", "rule"))
     pd.DataFrame(frames).to_csv(root / "frames.csv", index=False)
     append_labels(root / "labels.csv", labels)

@@ -8,6 +8,7 @@ from uivnav.errors import UivnavError
 from uivnav.io.frames import read_frames
 from uivnav.label.frames import open_dataset
 from uivnav.label.labels import label_table
+from uivnav.policy import dagger
 from uivnav.policy.dagger import COLLECT_STREAM, EVAL_STREAM, DaggerConfig, _Flyer, run_dagger
 from uivnav.policy.data import load_dataset
 from uivnav.sim.world import OBSTACLE
@@ -117,7 +118,7 @@ def _circling_collection(monkeypatch_probs=True, steps=40):
     nav = NavigatorController.ground_truth_ir(MODELS_DIR / "policy.onnx")
     nav.navigator.memory = survey_memory(camera, vehicle)
     left = np.eye(7)[[6]], np.eye(7)[[3]]
-    nav.navigator.policy.probs = lambda ir: left  # always 15° left, level
+    nav.navigator.policy.probs = lambda ir, pitch=None: left  # always 15° left, level
     nav.navigator.memory.config = replace(nav.navigator.memory.config, min_new_ooi_px=0)
     labelling = _Labelling(nav, camera, memory=True)
     run = fly(site, labelling, camera=camera, vehicle=vehicle, seed=0, record_frames=True,
@@ -220,3 +221,15 @@ def test_the_same_seed_collects_the_same_dagger_data(tmp_path):
 def test_bad_dagger_values_are_rejected(tmp_path, bad):
     with pytest.raises(UivnavError, match=next(iter(bad))):
         DaggerConfig(dataset=str(tmp_path), **bad)
+
+
+def test_the_kept_round_is_the_best_held_out_flight_without_a_collision():
+    def row(ooi, collisions=0):
+        return {"eval_ooi_fraction": ooi, "eval_collisions": collisions}
+
+    rows = [row(0.49), row(0.43), row(0.42)]
+    assert dagger.kept_round(rows, "best") == 0 and dagger.kept_round(rows, "last") == 2
+    assert dagger.kept_round([row(0.6, 1), row(0.4), row(0.4)], "best") == 2  # tie: the later
+    assert dagger.kept_round([row(0.6, 1), row(0.5, 2)], "best") == 1  # all collided: the last
+    with pytest.raises(UivnavError, match="keep must be one of"):
+        DaggerConfig(dataset="x", keep="first")

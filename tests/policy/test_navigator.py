@@ -14,6 +14,7 @@ from uivnav.policy.meta import DecisionRule, choose_classes
 from uivnav.policy.model import PolicyConfig, PolicyMeta, PolicyNet
 from uivnav.policy.navigator import Navigator
 from uivnav.policy.onnx_policy import PolicySession, export_onnx
+from uivnav.sensors import Attitude
 from uivnav.sim.controller import Observation
 from uivnav.sim.vehicle import Pose, VehicleConfig
 
@@ -92,6 +93,23 @@ def test_the_policy_decision_rule_travels_with_it_and_can_be_overridden(policy_p
     assert action.pitch_class == int(nav.last_probs[1].argmax())
     nav = Navigator(FakePerception(depth, seg), argmax, DecisionRule(pitch="expectation"))
     assert nav.act(RGB).pitch_class == int(choose_classes(nav.last_probs[1], "expectation"))
+
+
+def test_a_policy_that_takes_its_attitude_is_given_the_pitch(tmp_path):
+    torch.manual_seed(3)
+    model = PolicyNet(PolicyConfig(attitude=True)).eval()
+    with torch.no_grad():
+        model.attitude[0].weight.mul_(30.0)
+    path = export_onnx(model, PolicyMeta(model.config), tmp_path / "att.onnx")
+    depth, seg = _frame(5)
+    nav = Navigator(FakePerception(depth, seg), path)
+    session = PolicySession(path)
+    for pitch in (-0.3, 0.0, 0.3):
+        nav.act(RGB, attitude=Attitude(0.0, pitch))
+        assert np.allclose(nav.last_probs[1], session.probs(nav.last_ir, pitch)[1][0])
+    nav.act(RGB)  # no attitude: level
+    assert np.allclose(nav.last_probs[1], session.probs(nav.last_ir, 0.0)[1][0])
+    assert not np.allclose(session.probs(nav.last_ir, 0.3)[1], session.probs(nav.last_ir)[1])
 
 
 def test_choose_classes_and_bad_decision_rules():

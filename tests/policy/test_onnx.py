@@ -50,3 +50,29 @@ def test_foreign_onnx_models_are_refused(tmp_path):
     (tmp_path / "junk.onnx").write_bytes(b"junk")
     with pytest.raises(UivnavError, match="not a loadable ONNX model"):
         PolicySession(tmp_path / "junk.onnx")
+
+
+def test_a_policy_that_takes_its_attitude_exports_and_reloads_the_pitch_input(tmp_path):
+    torch.manual_seed(2)
+    model = PolicyNet(PolicyConfig(height=24, width=32, attitude=True)).eval()
+    with torch.no_grad():  # make the pitch matter visibly
+        model.attitude[0].weight.mul_(20.0)
+    path = export_onnx(model, PolicyMeta(model.config), tmp_path / "att.onnx")
+    session = PolicySession(path)
+    assert session.takes_attitude and session.meta.config.attitude
+    ir = np.random.default_rng(0).integers(0, 256, (2, 24, 32, 3), np.uint8)
+    pitch = np.array([0.2, -0.1], np.float32)
+    with torch.no_grad():
+        ty, tp = (t.numpy() for t in model(torch.from_numpy(ir), torch.from_numpy(pitch)))
+    oy, op = session.logits(ir, pitch)
+    assert np.abs(ty - oy).max() < 1e-4 and np.abs(tp - op).max() < 1e-4
+    level = session.logits(ir)[1]
+    assert np.allclose(level, session.logits(ir, 0.0)[1])  # unknown attitude: level
+    assert np.abs(level - op).max() > 1e-3  # the pitch changes the pitch head's logits
+    with pytest.raises(UivnavError, match="finite radians"):
+        session.logits(ir, float("nan"))
+    ir_only = PolicySession(export_onnx(PolicyNet(PolicyConfig(height=24, width=32)).eval(),
+                                        PolicyMeta(PolicyConfig(height=24, width=32)),
+                                        tmp_path / "ir.onnx"))  # fmt: skip
+    assert not ir_only.takes_attitude
+    assert np.array_equal(ir_only.logits(ir, 0.3)[0], ir_only.logits(ir)[0])  # ignored

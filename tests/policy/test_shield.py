@@ -2,6 +2,7 @@
 
 import logging
 import math
+from functools import partial
 
 import numpy as np
 import pytest
@@ -90,22 +91,40 @@ def test_a_wall_alongside_read_too_far_may_be_in_the_corridor():
 
 def test_a_nose_up_vehicle_held_level_by_the_surface_still_sees_the_wall_ahead():
     # pitched up 30° just under the surface (the wall's top): the body axis passes over the
-    # wall, but the depth limit holds the vehicle level, into it
+    # wall, but the depth limit holds the vehicle level, into it (the survey's pitch envelope
+    # opened, so the pitch command passes as it is)
     a, nose = Action(3, 2), math.radians(30)
+    shield = partial(_shield, max_pitch_deg=80.0)
     depth = wall_depth(2.0, pitch=nose, top_m=0.1)
-    assert _shield().filter(a, depth=depth) is a  # attitude unknown: the body axis only
-    assert _shield().filter(a, depth=depth, pitch=nose) == Action(3, 2, 0.5)  # 1.6 m: slow
+    assert shield().filter(a, depth=depth) is a  # attitude unknown: the body axis only
+    assert shield().filter(a, depth=depth, pitch=nose) == Action(3, 2, 0.5)  # 1.6 m: slow
     # the level corridor's memory is carried level: read at 3.2 m (2.56 m after the factor),
     # then too far, it is 1.56 m away
-    s = _shield()
+    s = shield()
     assert s.filter(a, depth=wall_depth(3.2, pitch=nose, top_m=0.1), pitch=nose) is a
     far = wall_depth(6.0, pitch=nose, top_m=0.1)
     assert s.filter(a, depth=far, pitch=nose) == Action(3, 2, 0.5)
     # the factor brings the points nearer in the level frame, keeping their height: the wall's
     # top, read at 6 m, stays in the level band (at 4.8 m), remembered 3.8, 2.8 and 1.8 m away
-    s, far = _shield(), wall_depth(10.0, pitch=nose, top_m=0.1)
+    s, far = shield(), wall_depth(10.0, pitch=nose, top_m=0.1)
     assert s.filter(a, depth=wall_depth(6.0, pitch=nose, top_m=0.1), pitch=nose) is a
     assert [s.filter(a, depth=far, pitch=nose) for _ in range(3)] == [a, a, Action(3, 2, 0.5)]
+
+
+def test_the_survey_pitch_envelope_cuts_a_command_beyond_it_or_levels_the_vehicle():
+    s = _shield()
+    open_water = wall_depth(30.0)
+    assert s.filter(Action(3, 2), depth=open_water, pitch=math.radians(5)) == Action(3, 2)
+    assert s.filter(Action(3, 1), depth=open_water, pitch=math.radians(5)) == Action(3, 2)  # →10°
+    assert s.interventions == 1
+    assert s.filter(Action(3, 2), depth=open_water, pitch=math.radians(25)) == Action(3, 6)  # level
+    assert s.filter(Action(3, 5), depth=open_water, pitch=math.radians(-10)) == Action(3, 3)
+    assert s.filter(Action(3, 0), depth=open_water) == Action(3, 0)  # attitude unknown
+    wide = _shield(max_pitch_deg=30.0)
+    assert wide.filter(Action(3, 0), depth=open_water, pitch=math.radians(10)) == Action(3, 0)
+    for bad in (-1.0, 90.0, float("nan"), True):
+        with pytest.raises(UivnavError, match="max_pitch_deg"):
+            ShieldConfig(max_pitch_deg=bad)
 
 
 def test_a_wall_read_nearer_earlier_is_remembered_as_the_vehicle_closes_in():

@@ -8,6 +8,8 @@ from uivnav.policy.meta import DecisionRule
 from uivnav.policy.model import load_checkpoint
 from uivnav.policy.train import TrainConfig, train_policy
 
+from .synth import write_rule_dataset
+
 
 def _cfg(ds, out, **kw):
     base = dict(dataset=str(ds), out=str(out), profile="tiny", batch_size=16, progress=False)
@@ -35,6 +37,25 @@ def test_tiny_training_learns_the_rule_above_chance(rule_dataset, tmp_path):
     assert meta.metrics["yaw_exact"] == m["yaw_exact"]
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["best_epoch"] == meta.metrics["epoch"]
+
+
+def test_the_attitude_input_learns_what_the_ir_cannot_show(tmp_path):
+    """Pitch labels that level a ±10° pitch the IR does not show: learnt from the attitude
+    input; a policy without it is left at chance (two balanced classes)."""
+    ds = write_rule_dataset(tmp_path / "ds", 160, seed=3, levelling=True)
+    argmax = DecisionRule("argmax", "argmax")  # two labels 2 classes apart (see above)
+    seen = train_policy(_cfg(ds, tmp_path / "with", epochs=12, decision=argmax)).metrics
+    blind = _cfg(ds, tmp_path / "without", epochs=12, attitude=False, decision=argmax)
+    blind = train_policy(blind).metrics
+    assert seen["pitch_exact"] >= 0.9, seen
+    assert blind["pitch_exact"] <= 0.75, blind
+    model, meta = load_checkpoint(tmp_path / "with" / "policy.pt")
+    assert (
+        meta.config.attitude
+        and not load_checkpoint(tmp_path / "without" / "policy.pt")[1].config.attitude
+    )
+    with pytest.raises(UivnavError, match="does not take the vehicle's pitch"):
+        train_policy(_cfg(ds, tmp_path / "again", init=str(tmp_path / "without" / "policy.pt")))
 
 
 def test_resume_ends_where_an_uninterrupted_run_ends(rule_dataset, tmp_path):

@@ -96,6 +96,7 @@ class Profile:
     dagger_tanks: int = 2  # per round with --tanks, besides the reef sites
     dagger_epochs: int = 4
     dagger_sonar: bool = False  # DAgger flights mount the forward sonar for the safety layer
+    dagger_keep: str = "best"  # the round shipped: best (held-out check) | last
     benchmark_seeds: int = 3
     benchmark_scenarios: tuple[str, ...] = ()  # () = all six
     benchmark_budget_m: float | None = None  # None = the per-site defaults
@@ -337,7 +338,7 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
             obstacle_depth_model=_obstacle_net(root, cfg.perception_from), seed=cfg.seed + 4000,
             train={"device": cfg.device, "threads": cfg.threads,
                    "bf16": cfg.bf16 and cfg.device == "cpu", **lr},
-            command=cfg.command, progress=cfg.progress, ray=cfg.ray,
+            command=cfg.command, progress=cfg.progress, ray=cfg.ray, keep=p.dagger_keep,
         ))  # fmt: skip
         return {"policy": str(Path(result.policy_path).resolve()), "rounds": result.rows}
 
@@ -402,7 +403,8 @@ def build_stages(cfg: ReproduceConfig) -> list[Stage]:
         Stage("bc", bc, {"profile": p.policy_profile, "epochs": p.policy_epochs, **tuned},
               ("policy_data",)),
         Stage("dagger", dagger, {**{k: sized[k] for k in ("dagger_rounds", "dagger_profile",
-              "dagger_sites", "dagger_epochs", "dagger_sonar")}, "tanks": dagger_tanks,
+              "dagger_sites", "dagger_epochs", "dagger_sonar", "dagger_keep")},
+              "tanks": dagger_tanks,
               "memory": asdict(memory), "shield": True, **lr, **flown},
               ("bc",) if kept else ("bc", "obstacle_depth")),
         Stage("models", models, {**nets, **flown}, ("dagger",) if kept else
@@ -536,13 +538,20 @@ def write_report(root: Path, cfg: ReproduceConfig, results: dict) -> Path:
         lines.append(f"- **{name}** held-out: {shown}")
     rounds = results.get("dagger", {}).get("rounds", [])
     if rounds:
-        lines += ["", "## DAgger", "", "| round | OOI fraction | collisions | path (m) |",
-                  "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            "",
+            "## DAgger",
+            "",
+            "Held-out closed-loop check of each round; the kept round's policy is shipped.",
+            "",
+            "| round | OOI fraction | collisions | path (m) | kept |",
+            "|---|---|---|---|---|",
+        ]
         for r in rounds:
             lines.append(
                 f"| {r['round']} | {r['eval_ooi_fraction']:.3f} | {r['eval_collisions']} | "
-                f"{r['eval_path_m']:.1f} |"
-            )
+                f"{r['eval_path_m']:.1f} | {'✓' if r.get('kept') else ''} |"
+            )  # fmt: skip
     bench = root / "benchmark" / "results" / "report.md"
     if bench.is_file():
         lines += ["", bench.read_text()]

@@ -68,6 +68,7 @@ PROFILES = {
     "paper": {"sites": 20, "eval_sites": 10, "steps": 400, "epochs": 10, "site_size_m": (40, 30)},
 }
 CONTROLLERS = ("gt-ir", "nets")
+KEEP = ("best", "last")
 EVAL_STREAM, COLLECT_STREAM = 1, 2  # seed streams: default_rng([seed, stream, round, site])
 
 
@@ -103,6 +104,10 @@ class DaggerConfig:
     shield: bool = True  # fly with the safety layer, as ``uivnav`` does
     sonar: bool = False  # mount the forward sonar (uivnav.sim.sonar) for the safety layer
     workers: int = 1  # flights at once in worker processes (one thread each; same results)
+    # which round's policy DAgger returns: best (the highest held-out OOI fraction among the
+    # rounds without a collision, the later on a tie: Ross et al. return the best on held-out
+    # data) | last
+    keep: str = "best"
 
     def __post_init__(self) -> None:
         for name in ("memory", "shield", "sonar", "progress"):
@@ -137,6 +142,8 @@ class DaggerConfig:
                 raise UivnavError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         if not 0 <= self.tanks <= 100000:
             raise UivnavError(f"tanks must be ≥ 0, got {self.tanks}")
+        if self.keep not in KEEP:
+            raise UivnavError(f"keep must be one of {KEEP}, got {self.keep!r}")
         if self.controller not in CONTROLLERS:
             raise UivnavError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if (self.depth_model is None) != (self.seg_model is None):
@@ -153,8 +160,19 @@ class DaggerConfig:
 
 @dataclass
 class DaggerResult:
+    """Every round's row (``kept``: the round returned) and the kept round's policy."""
+
     rows: list[dict]
     policy_path: Path
+
+
+def kept_round(rows: list[dict], keep: str) -> int:
+    """The round ``keep`` returns: the last, or the best held-out flight without a collision
+    (the later on a tie; the last when every round collided)."""
+    if keep == "last":
+        return len(rows) - 1
+    safe = [i for i, r in enumerate(rows) if r["eval_collisions"] == 0] or [len(rows) - 1]
+    return max(safe, key=lambda i: (rows[i]["eval_ooi_fraction"], i))
 
 
 def _policy_onnx(policy_pt: Path) -> Path:
@@ -457,7 +475,11 @@ def run_dagger(cfg: DaggerConfig) -> DaggerResult:
             policy_pt = train(out / f"round_{rnd + 1:02d}", policy_pt, cfg.epochs)
         rows.append(row)
         _write_table(out, rows, cfg)
-    return DaggerResult(rows, policy_pt)
+    kept = kept_round(rows, cfg.keep)
+    for i, row in enumerate(rows):
+        row["kept"] = i == kept
+    _write_table(out, rows, cfg)
+    return DaggerResult(rows, Path(rows[kept]["policy"]))
 
 
 def _write_table(out: Path, rows: list[dict], cfg: DaggerConfig) -> None:
@@ -478,6 +500,7 @@ def format_row(row: dict) -> str:
         f"{row['eval_collisions']:>3}  path {row['eval_path_m']:7.1f} m  val yaw "
         f"{f(row['val_yaw_exact'], '.3f')} pitch {f(row['val_pitch_exact'], '.3f')}  "
         f"+{row['frames_added']} frames  ({row['eval_endings']})"
+        + ("  kept" if row.get("kept") else "")
     )
 
 

@@ -33,21 +33,24 @@ MIRROR_YAW = torch.tensor([mirror_yaw_class(c) for c in range(N_CLASSES)])
 
 @dataclass
 class PolicyData:
-    """IR frames ``uint8 (N, H, W, 3)`` with their yaw/pitch classes and ids."""
+    """IR frames ``uint8 (N, H, W, 3)`` with their yaw/pitch classes and ids; ``attitude``: the
+    vehicle's pitch at each frame, radians (``frames.csv`` ``pitch_deg``; NaN where unknown)."""
 
     ir: np.ndarray
     yaw: np.ndarray
     pitch: np.ndarray
     frame_ids: np.ndarray
     groups: np.ndarray
+    attitude: np.ndarray
 
     def __len__(self) -> int:
         return len(self.yaw)
 
     def subset(self, idx: np.ndarray) -> PolicyData:
         return PolicyData(
-            self.ir[idx], self.yaw[idx], self.pitch[idx], self.frame_ids[idx], self.groups[idx]
-        )
+            self.ir[idx], self.yaw[idx], self.pitch[idx], self.frame_ids[idx], self.groups[idx],
+            self.attitude[idx],
+        )  # fmt: skip
 
 
 def frame_ir(root: Path, frame_id: str, ir_spec: IRSpec) -> np.ndarray:
@@ -91,11 +94,14 @@ def load_dataset(
         raise UivnavError(f"{str(root / LABELS_FILE)!r} has no labels in force{who}")
     ids = [str(fid) for fid in labels["frame_id"]]
     groups = np.array(ids)
+    attitude = np.full(len(ids), np.nan, np.float32)
     if (root / FRAMES_CSV).is_file():
-        frames = read_frames(root)
+        frames = read_frames(root).drop_duplicates("frame_id", keep="last").set_index("frame_id")
         if "world" in frames.columns:
-            world = frames.drop_duplicates("frame_id", keep="last").set_index("frame_id")["world"]
-            groups = world.reindex(ids).fillna("?").astype(str).to_numpy()
+            groups = frames["world"].reindex(ids).fillna("?").astype(str).to_numpy()
+        if "pitch_deg" in frames.columns:
+            deg = frames["pitch_deg"].reindex(ids).to_numpy(np.float64)
+            attitude = np.radians(deg).astype(np.float32)
     irs, cache = [], {}
     for fid in tqdm(ids, desc="load IR", unit="label", disable=not progress, leave=False):
         if fid not in cache:
@@ -113,6 +119,7 @@ def load_dataset(
         labels["pitch_class"].to_numpy(np.int64),
         np.array(ids),
         groups,
+        attitude,
     )
 
 

@@ -32,6 +32,9 @@ class PolicyConfig:
     std: tuple[float, float, float] = (0.25, 0.25, 0.25)
     head_channels: int = 32
     dropout: float = 0.2
+    # the heads also take the vehicle's pitch (its attitude sensor), as a diver feels it: the
+    # pitch labels are changes from it, which the IR shows only as the seabed's tilt
+    attitude: bool = False
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -46,6 +49,8 @@ class PolicyConfig:
             raise UivnavError(f"head_channels must be in 1..512, got {self.head_channels}")
         if not 0.0 <= self.dropout < 1.0:
             raise UivnavError(f"dropout must be in [0, 1), got {self.dropout}")
+        if not isinstance(self.attitude, bool):
+            raise UivnavError(f"attitude must be true or false, got {self.attitude!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

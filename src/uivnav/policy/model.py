@@ -8,7 +8,10 @@ Backbones: ``resnet50`` (the paper's), ``resnet18``, ``mobilenet_v3_small`` (tor
 random init, nothing downloaded) and ``small_cnn`` (five strided conv layers, the fast
 default). The head keeps *where* things are in the frame — left/right decides yaw, near/far
 decides pitch — instead of global pooling: a 1×1 conv reduces the feature map to
-``head_channels``, which is flattened into one linear layer per axis.
+``head_channels``, which is flattened into one linear layer per axis. A policy with
+``PolicyConfig.attitude`` also gives both layers the vehicle's pitch (radians, scaled by
+:data:`PITCH_SCALE_RAD`, through a small ReLU layer of :data:`ATTITUDE_FEATURES`): the pitch
+labels are changes from the current pitch.
 """
 
 from __future__ import annotations
@@ -31,12 +34,16 @@ from uivnav.policy.meta import (
     PolicyMeta,
 )
 
+PITCH_SCALE_RAD = 0.35  # the attitude input is pitch / this (≈ 20°: about ±1 in flight)
+ATTITUDE_FEATURES = 16  # features the pitch is spread over, beside the image's thousands
+
 __all__ = [
     "BACKBONES",
     "CHECKPOINT_KIND",
     "CHECKPOINT_VERSION",
     "DEFAULT_BACKBONE",
     "IRSpec",
+    "PITCH_SCALE_RAD",
     "PolicyConfig",
     "PolicyMeta",
     "PolicyNet",
@@ -67,7 +74,8 @@ def _features(backbone: str) -> nn.Module:
 
 
 class PolicyNet(nn.Module):
-    """IR ``uint8 (N, H, W, 3)`` → ``(yaw_logits, pitch_logits)``, each ``(N, 7)``."""
+    """IR ``uint8 (N, H, W, 3)`` (and, with ``config.attitude``, the pitch ``(N, 1)`` in
+    radians; level when not given) → ``(yaw_logits, pitch_logits)``, each ``(N, 7)``."""
 
     def __init__(self, config: PolicyConfig | None = None) -> None:
         super().__init__()
@@ -86,12 +94,22 @@ class PolicyNet(nn.Module):
             nn.Dropout(config.dropout),
         )  # fmt: skip
         n_flat = config.head_channels * fc.shape[2] * fc.shape[3]
+        if config.attitude:
+            self.attitude = nn.Sequential(nn.Linear(1, ATTITUDE_FEATURES), nn.ReLU())
+            n_flat += ATTITUDE_FEATURES
         self.yaw = nn.Linear(n_flat, N_CLASSES)
         self.pitch = nn.Linear(n_flat, N_CLASSES)
 
-    def forward(self, ir: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, ir: torch.Tensor, pitch: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         x = ir.permute(0, 3, 1, 2).to(self.scale.dtype) * self.scale + self.shift
         z = self.reduce(self.features(x))
+        if self.config.attitude:
+            if pitch is None:
+                pitch = torch.zeros(len(z), 1, dtype=z.dtype, device=z.device)
+            scaled = pitch.reshape(-1, 1).to(z.dtype) / PITCH_SCALE_RAD
+            z = torch.cat([z, self.attitude(scaled)], dim=1)
         return self.yaw(z), self.pitch(z)
 
 

@@ -78,6 +78,7 @@ class Navigator:
         self.bad_frames = 0
         self.last_warning: str | None = None
         self._last_logged: str | None = None
+        self._warned_level = False
         self.reset()
 
     @classmethod
@@ -134,7 +135,8 @@ class Navigator:
         """The action for one camera frame (uint8 H×W×3 RGB); HOLD on a bad frame.
 
         ``truth`` = the simulator's ``(depth, seg)``, used only by a ground-truth perception;
-        ``attitude`` = the autopilot's heading and pitch, for the memory's dead reckoning;
+        ``attitude`` = the autopilot's heading and pitch, for the memory's dead reckoning (and
+        the pitch for a policy that takes its attitude: level when unknown);
         ``sonar_m`` = the forward sonar's range for the safety layer (``shield``).
         """
         periods = self.memory.periods if self.memory is not None else 0
@@ -142,7 +144,7 @@ class Navigator:
         try:
             ir = self.ir_for(rgb, truth, attitude)
             self._read_obstacles(rgb)
-            action = self._act_ir(ir)
+            action = self._act_ir(ir, attitude)
         except BadFrame as exc:
             action = self._hold(str(exc))
         except Exception as exc:  # never stop a vehicle's loop
@@ -213,20 +215,20 @@ class Navigator:
         periods = self.memory.periods if self.memory is not None else 0
         self.last_depth = None
         try:
-            action = self._act_ir(self._ir(depth, seg, attitude))
+            action = self._act_ir(self._ir(depth, seg, attitude), attitude)
         except BadFrame as exc:
             action = self._hold(str(exc))
         except Exception as exc:
             action = self._hold(f"unexpected {type(exc).__name__}: {exc}")
         return self._commanded(action, periods, attitude, sonar_m)
 
-    def act_ir(self, ir: np.ndarray) -> Action:
+    def act_ir(self, ir: np.ndarray, attitude: Attitude | None = None) -> Action:
         """The action for a ready IR image (uint8, the policy's input size); HOLD if bad."""
         try:
             h, w = self.policy.input_size
             if not isinstance(ir, np.ndarray) or ir.dtype != np.uint8 or ir.shape != (h, w, 3):
                 raise BadFrame(f"IR must be uint8 ({h}, {w}, 3), got {_describe(ir)}")
-            return self._act_ir(ir)
+            return self._act_ir(ir, attitude)
         except BadFrame as exc:
             return self._hold(str(exc))
         except Exception as exc:
@@ -256,8 +258,12 @@ class Navigator:
             seen = self.last_seen = self.memory.observe(depth, seg, attitude)
         return segdepth(depth, seg, self.ir_spec.max_depth_m, self.ir_spec.cmap, seen)
 
-    def _act_ir(self, ir: np.ndarray) -> Action:
-        yaw, pitch = (p[0] for p in self.policy.probs(ir))
+    def _act_ir(self, ir: np.ndarray, attitude: Attitude | None = None) -> Action:
+        level = attitude is None or not np.isfinite(attitude.pitch)
+        if level and self.policy.takes_attitude and not self._warned_level:
+            log.warning("the policy takes the vehicle's pitch and none is known: taken as level")
+            self._warned_level = True
+        yaw, pitch = (p[0] for p in self.policy.probs(ir, None if level else attitude.pitch))
         if not (np.isfinite(yaw).all() and np.isfinite(pitch).all()):
             raise BadFrame("the policy returned non-finite probabilities")
         if self._state is not None and self.smoothing > 0:

@@ -1,9 +1,10 @@
 """ONNX export of the policy and an ONNX Runtime session that carries the checkpoint metadata.
 
-The exported graph takes ``ir``: ``uint8 (N, H, W, 3)`` (normalisation inside) and returns
-``yaw_logits`` and ``pitch_logits`` ``(N, 7)``. The model's ``metadata_props`` hold the
-checkpoint metadata as JSON under the key ``uivnav``, so a session rebuilds IR settings and
-the class-to-angle table from the ``.onnx`` file alone.
+The exported graph takes ``ir``: ``uint8 (N, H, W, 3)`` (normalisation inside) — and, for a
+policy with ``PolicyConfig.attitude``, ``pitch``: ``float32 (N, 1)``, the vehicle's pitch in
+radians — and returns ``yaw_logits`` and ``pitch_logits`` ``(N, 7)``. The model's
+``metadata_props`` hold the checkpoint metadata as JSON under the key ``uivnav``, so a session
+rebuilds IR settings and the class-to-angle table from the ``.onnx`` file alone.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from uivnav.errors import UivnavError
 from uivnav.policy.meta import PolicyMeta
 
 META_KEY = "uivnav"
-INPUT, OUTPUTS = "ir", ("yaw_logits", "pitch_logits")
+INPUT, PITCH_INPUT, OUTPUTS = "ir", "pitch", ("yaw_logits", "pitch_logits")
 
 
 def export_onnx(model, meta: PolicyMeta, path: str | Path) -> Path:
@@ -33,20 +34,23 @@ def export_onnx(model, meta: PolicyMeta, path: str | Path) -> Path:
     cfg = model.config
     was_training = model.training
     model = model.eval().cpu()
-    dummy = torch.zeros(1, cfg.height, cfg.width, 3, dtype=torch.uint8)
+    dummy = (torch.zeros(1, cfg.height, cfg.width, 3, dtype=torch.uint8),)
+    inputs = [INPUT]
+    if cfg.attitude:
+        dummy, inputs = (*dummy, torch.zeros(1, 1)), [INPUT, PITCH_INPUT]
     tmp = path.with_name(path.name + ".tmp")
     with warnings.catch_warnings():
         # the TorchScript exporter: a single self-contained file, exported in ~1 s
         warnings.simplefilter("ignore")
         torch.onnx.export(
             model,
-            (dummy,),
+            dummy,
             str(tmp),
             dynamo=False,
             opset_version=17,
-            input_names=[INPUT],
+            input_names=inputs,
             output_names=list(OUTPUTS),
-            dynamic_axes={INPUT: {0: "batch"}, **{o: {0: "batch"} for o in OUTPUTS}},
+            dynamic_axes={name: {0: "batch"} for name in (*inputs, *OUTPUTS)},
         )
     model.train(was_training)
     proto = onnx.load(str(tmp))
@@ -95,14 +99,17 @@ class PolicySession:
             raise UivnavError(f"{str(path)!r} is an ONNX model without UIVNav policy metadata")
         self.meta = PolicyMeta.from_dict(json.loads(props[META_KEY]), source=repr(str(path)))
         self.path = path
+        self.takes_attitude = PITCH_INPUT in {i.name for i in self.session.get_inputs()}
 
     @property
     def input_size(self) -> tuple[int, int]:
         """(height, width) of the IR the model takes."""
         return self.meta.config.height, self.meta.config.width
 
-    def logits(self, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``uint8 (H, W, 3)`` or ``(N, H, W, 3)`` IR → yaw and pitch logits ``(N, 7)``."""
+    def logits(self, ir: np.ndarray, pitch=None) -> tuple[np.ndarray, np.ndarray]:
+        """``uint8 (H, W, 3)`` or ``(N, H, W, 3)`` IR → yaw and pitch logits ``(N, 7)``.
+        ``pitch``: the vehicle's pitch (rad; one value or one per frame) for a policy that
+        takes its attitude (level when None); other policies ignore it."""
         ir = np.asarray(ir)
         if ir.ndim == 3:
             ir = ir[None]
@@ -111,12 +118,19 @@ class PolicySession:
             raise UivnavError(
                 f"policy input must be uint8 (N, {h}, {w}, 3), got {ir.dtype} {ir.shape}"
             )
-        yaw, pitch = self.session.run(list(OUTPUTS), {INPUT: np.ascontiguousarray(ir)})
-        return yaw, pitch
+        feed = {INPUT: np.ascontiguousarray(ir)}
+        if self.takes_attitude:
+            value = 0.0 if pitch is None else pitch
+            column = np.broadcast_to(np.asarray(value, np.float32).reshape(-1, 1), (len(ir), 1))
+            if not np.isfinite(column).all():
+                raise UivnavError(f"policy pitch input must be finite radians, got {value!r}")
+            feed[PITCH_INPUT] = np.ascontiguousarray(column)
+        yaw_logits, pitch_logits = self.session.run(list(OUTPUTS), feed)
+        return yaw_logits, pitch_logits
 
-    def probs(self, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Softmax class probabilities per axis, ``(N, 7)`` each."""
-        return tuple(softmax(z) for z in self.logits(ir))
+    def probs(self, ir: np.ndarray, pitch=None) -> tuple[np.ndarray, np.ndarray]:
+        """Softmax class probabilities per axis, ``(N, 7)`` each (``pitch`` as in logits)."""
+        return tuple(softmax(z) for z in self.logits(ir, pitch))
 
 
 def softmax(z: np.ndarray) -> np.ndarray:

@@ -44,10 +44,12 @@ are checked in two corridors, along the body axis and level (the points levelled
 and the nearer clearance counts. Each corridor's remembered points (below) are carried as that
 corridor's motion would carry them: along the body axis, or level.
 
-While the sonar is in use and the attitude is known, the pitch is kept within the sonar's
-half-beam (15°), or brought back to level from beyond it: the sonar is body-fixed, and a vehicle
-pitched further flies level along a depth limit while its beam looks above or below the
-corridor (such a pitch correction counts as an intervention too).
+While the attitude is known, the pitch is kept within the survey's envelope
+(``max_pitch_deg``, 10°: the teacher never flies further, and a survey camera pitched further
+looks off the seabed), or brought back to level from beyond it; with the sonar in use, within
+its half-beam too (15°): the sonar is body-fixed, and a vehicle pitched further flies level
+along a depth limit while its beam looks above or below the corridor. Such a pitch correction
+counts as an intervention too.
 
 A single beam sees only what is ahead, so the shield remembers the echoes of the last
 ``echo_memory_periods`` periods (12) as points in the body frame, carried along by its own
@@ -110,6 +112,7 @@ class ShieldConfig:
     sonar_max_m: float = 50.0
     sonar_timeout_periods: int = 3
     sonar_beam_deg: float = 30.0
+    max_pitch_deg: float = 10.0  # the survey's pitch envelope (either sign), with the attitude
     echo_memory_periods: int = 12
     camera_memory_periods: int = 8
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -122,6 +125,7 @@ class ShieldConfig:
         _check("depth_factor", self.depth_factor, 1.0, 4.0)
         _check("sonar_max_m", self.sonar_max_m, self.sonar_min_m + 1e-9, 500.0)
         _check("sonar_beam_deg", self.sonar_beam_deg, 1.0, 90.0)
+        _check("max_pitch_deg", self.max_pitch_deg, 0.0, 80.0)
         for name, lo, hi in (
             ("min_pixels", 1, 100000),
             ("sonar_timeout_periods", 1, 1000),
@@ -307,7 +311,7 @@ class Shield:
             room = min(cam, self._echo_clearance(bearing))
             return min(room, sonar) if abs(bearing) <= half_beam + 1e-9 else room
 
-        if pitch is not None and self.sensors == "camera+sonar":
+        if pitch is not None:
             action = self._pitch_envelope(action, float(pitch))
         out = None
         if self.state == "pass":
@@ -435,10 +439,13 @@ class Shield:
         return float(x[inside].min()) if inside.any() else math.inf
 
     def _pitch_envelope(self, action: Action, pitch: float) -> Action:
-        """The pitch class that keeps the pitch within the sonar's half-beam (its beam then
-        covers the level corridor the vehicle flies along at a depth limit) or brings it back."""
-        table = self.vehicle.actions
-        lim = math.radians(self.config.sonar_beam_deg) / 2.0
+        """The pitch class that keeps the pitch within the survey's envelope and, with the sonar
+        in use, its half-beam (its beam then covers the level corridor the vehicle flies along at
+        a depth limit), or brings it back."""
+        table, cfg = self.vehicle.actions, self.config
+        lim = math.radians(cfg.max_pitch_deg)
+        if self.sensors == "camera+sonar":
+            lim = min(lim, math.radians(cfg.sonar_beam_deg) / 2.0)
         want = pitch + table.pitch_change_rad(action.pitch_class)
         if abs(want) <= lim + 1e-9:
             return action

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -47,6 +48,7 @@ PROFILES = {
 }
 
 
+log = logging.getLogger(__name__)
 RESUME_SETTINGS = ("batch_size", "lr", "flip", "seed", "annotator", "loss")  # must match
 
 
@@ -66,6 +68,8 @@ class TrainConfig:
     seed: int = 0  # split, initialisation and shuffling seed
     val_fraction: float = 0.25  # held-out share (whole worlds)
     flip: bool = False  # mirror frames + yaw labels; only for mirror-symmetric labellers
+    # the policy also takes the vehicle's pitch (frames.csv pitch_deg), as a diver feels it
+    attitude: bool = True
     bf16: bool = False  # bfloat16 autocast
     resume: bool = False  # continue from OUT's last epoch
     init: str | None = None  # fine-tune from this policy: a checkpoint (.pt) or an export (.onnx)
@@ -132,7 +136,7 @@ def evaluate(
     with torch.no_grad():
         for i in range(0, n, 256):
             x = torch.from_numpy(data.ir[i : i + 256]).to(device)
-            yl, pl = model(x)
+            yl, pl = model(x, _attitude(data, slice(i, i + 256), model.config, device))
             y = torch.from_numpy(data.yaw[i : i + 256]).to(device)
             p = torch.from_numpy(data.pitch[i : i + 256]).to(device)
             total += float(policy_loss(yl, pl, y, p, loss_cfg)) * len(y)
@@ -146,6 +150,13 @@ def evaluate(
         out[f"{axis}_within1"] = float((np.abs(pred - truth) <= 1).mean())
         out[f"_{axis}_pred"] = pred
     return out
+
+
+def _attitude(data: PolicyData, idx, config: PolicyConfig, device) -> torch.Tensor | None:
+    """The pitch input of frames ``idx`` for a policy that takes it, else None."""
+    if not config.attitude:
+        return None
+    return torch.from_numpy(np.ascontiguousarray(data.attitude[idx])).reshape(-1, 1).to(device)
 
 
 def confusion(truth: np.ndarray, pred: np.ndarray) -> np.ndarray:
@@ -240,17 +251,34 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
     else:
         ir_spec, actions = cfg.ir, cfg.actions
     data = load_dataset(cfg.dataset, ir_spec, cfg.annotator, progress=progress)
+    unknown = ~np.isfinite(data.attitude)
+    if unknown.any() and (model.config.attitude if source is not None else cfg.attitude):
+        # e.g. footage without its attitude log
+        log.warning(
+            "%d of %d labelled frames have no pitch (frames.csv pitch_deg): taken as level, as "
+            "a standard BlueROV2 (which cannot pitch) flies",
+            int(unknown.sum()),
+            len(data),
+        )
+    data.attitude[unknown] = 0.0
     train, val = (
         data.subset(i) for i in split(data, cfg.val_fraction, np.random.default_rng(cfg.seed))
     )
     h, w = data.ir.shape[1:3]
     if source is None:
         torch.manual_seed(cfg.seed)
-        model = PolicyNet(PolicyConfig(backbone=cfg.backbone, height=h, width=w))
+        config = PolicyConfig(backbone=cfg.backbone, height=h, width=w, attitude=cfg.attitude)
+        model = PolicyNet(config)
     elif (model.config.height, model.config.width) != (h, w):
         raise UivnavError(
             f"{str(source)!r} takes {model.config.width}×{model.config.height} IR, the dataset "
             f"has {w}×{h}"
+        )
+    elif model.config.attitude != cfg.attitude:
+        takes = "takes" if model.config.attitude else "does not take"
+        raise UivnavError(
+            f"{str(source)!r} {takes} the vehicle's pitch as an input; train it with "
+            f"attitude={model.config.attitude} (--{'' if model.config.attitude else 'no-'}attitude)"
         )
     if source is not None and source.suffix == ".onnx" and not cfg.resume:
         # training mode normalises by batch statistics: give the unfolded BatchNorms those of
@@ -310,11 +338,12 @@ def train_policy(cfg: TrainConfig) -> TrainResult:
             x = torch.from_numpy(train.ir[idx.numpy()])
             yaw = torch.from_numpy(train.yaw[idx.numpy()])
             pitch = torch.from_numpy(train.pitch[idx.numpy()])
+            attitude = _attitude(train, idx.numpy(), model.config, device)
             if cfg.flip:
                 x, yaw = flip_batch(x, yaw, flips[idx])
             x, yaw, pitch = x.to(device), yaw.to(device), pitch.to(device)
             with _autocast(cfg):
-                yl, pl = net_ddp(x)
+                yl, pl = net_ddp(x, attitude)
             loss = policy_loss(yl, pl, yaw, pitch, cfg.loss) * ctx.share(len(idx))
             opt.zero_grad(set_to_none=True)
             loss.backward()
