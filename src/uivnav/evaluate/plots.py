@@ -296,7 +296,8 @@ def plot_class_histograms(summary: dict, order: list[str], actions, path: Path) 
             ax.bar(np.arange(N_CLASSES), entry[axis], color=method_colour(name, order))
             ax.set_ylim(0, 1.0)
             ax.set_xticks(np.arange(N_CLASSES))
-            ax.set_xticklabels(labels[axis] if i == len(methods) - 1 else [], fontsize=7)
+            last = i == len(methods) - 1
+            ax.set_xticklabels(labels[axis] if last else [], fontsize=7, rotation=30 if last else 0)
             ax.tick_params(axis="y", labelsize=7)
             ax.grid(axis="y", alpha=0.3)
             title = f"{name}: {axis} ({entry['periods']} periods)"
@@ -310,8 +311,8 @@ def plot_class_histograms(summary: dict, order: list[str], actions, path: Path) 
                 ax.set_ylabel("share of periods", fontsize=7)
     fig.suptitle(
         "Yaw and pitch classes flown per control period (every site and seed; budget "
-        f"{', '.join(map(str, budgets))} m). Flips: consecutive periods ≥ 4 pitch classes "
-        "apart; from expert's: total variation to its histogram, per site",
+        f"{', '.join(map(str, budgets))} m)\nflips: consecutive periods ≥ 4 pitch classes "
+        "apart; from expert's: total variation to the expert's histogram, per site",
         fontsize=8,
     )
     fig.tight_layout(rect=(0, 0, 1, 0.95))
