@@ -67,6 +67,9 @@ def test_resume_ends_where_an_uninterrupted_run_ends(rule_dataset, tmp_path):
         train_policy(_cfg(rule_dataset, tmp_path / "b", epochs=2))
     with pytest.raises(UivnavError, match=r"other settings: flip=False \(now True\)"):
         train_policy(_cfg(rule_dataset, tmp_path / "b", epochs=3, resume=True, flip=True))
+    argmax = DecisionRule("argmax", "argmax")
+    with pytest.raises(UivnavError, match="other settings: decision="):
+        train_policy(_cfg(rule_dataset, tmp_path / "b", epochs=3, resume=True, decision=argmax))
     a = torch.load(tmp_path / "a/checkpoints/epoch_002.pt", weights_only=True)["state_dict"]
     b = torch.load(tmp_path / "b/checkpoints/epoch_002.pt", weights_only=True)["state_dict"]
     for k in a:

@@ -49,7 +49,8 @@ PROFILES = {
 
 
 log = logging.getLogger(__name__)
-RESUME_SETTINGS = ("batch_size", "lr", "flip", "seed", "annotator", "loss")  # must match
+# a resumed run must keep these settings
+RESUME_SETTINGS = ("batch_size", "lr", "flip", "seed", "annotator", "loss", "decision")
 
 
 @dataclass
