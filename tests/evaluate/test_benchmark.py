@@ -17,6 +17,7 @@ from uivnav.evaluate.benchmark import (
     register_method,
     run_benchmark,
 )
+from uivnav.sim.metrics import pitch_metrics
 from uivnav.sim.scenarios import Canvas
 from uivnav.sim.world import StartPose, save_site
 
@@ -132,7 +133,9 @@ def test_the_classes_flown_are_summarised_from_the_runs(result):
 def test_class_summary_distance_to_the_expert():
     def run(method, site, pitch):
         acts = np.stack([np.full(len(pitch), 3), pitch], axis=1).astype(np.int8)
-        return {"row": {"method": method, "site": site, "pitch_max_deg": 5.0}, "actions": acts}
+        row = {"method": method, "site": site, "steps": len(pitch)}
+        row |= pitch_metrics(acts, np.zeros((len(pitch) + 1, 5)))  # as fly() reports them
+        return {"row": row, "actions": acts}
 
     results = [
         run("expert", "a", np.array([3, 3, 2, 4])),

@@ -588,10 +588,10 @@ def summarise(rows: list[dict], sites, specs, cfg: BenchmarkConfig) -> dict:
 
 def class_summary(results: list[dict], order: list[str]) -> dict:
     """Per method, the yaw and pitch classes flown: the share of control periods in each class
-    over every run, the pitch-flip share over all consecutive periods, the largest pitch, and
-    how far each histogram is from the expert's (total variation, ½ Σ |p − q|, per site, then
-    averaged over the sites both flew; None without an expert)."""
-    from uivnav.sim.metrics import PITCH_FLIP_CLASSES
+    over every run, the pitch-flip share over all consecutive periods (pooled from each run's
+    ``pitch_flip_share``), the largest pitch, and how far each histogram is from the expert's
+    (total variation, ½ Σ |p − q|, per site, then averaged over the sites both flew; None
+    without an expert)."""
 
     def shares(acts: list[np.ndarray], axis: int) -> np.ndarray:
         flat = np.concatenate([a.reshape(-1, 2)[:, axis] for a in acts]).astype(np.int64)
@@ -603,18 +603,18 @@ def class_summary(results: list[dict], order: list[str]) -> dict:
         flown.setdefault(r["row"]["method"], {}).setdefault(r["row"]["site"], []).append(r)
     out = {}
     for name in (m for m in order if m in flown):
-        runs = [r for site in flown[name].values() for r in site]
-        acts = [r["actions"] for r in runs]
-        pitch = [a.reshape(-1, 2)[:, 1].astype(np.int64) for a in acts]
-        pairs = sum(max(len(p) - 1, 0) for p in pitch)
-        flips = sum(int((np.abs(np.diff(p)) >= PITCH_FLIP_CLASSES).sum()) for p in pitch)
+        rows = [r["row"] for site in flown[name].values() for r in site]
+        acts = [r["actions"] for site in flown[name].values() for r in site]
+        pitch = shares(acts, 1)
+        pairs = sum(max(row["steps"] - 1, 0) for row in rows)
+        flips = sum(round((row["pitch_flip_share"] or 0.0) * (row["steps"] - 1)) for row in rows)
         entry = {
-            "periods": int(sum(len(p) for p in pitch)),
+            "periods": int(sum(row["steps"] for row in rows)),
             "yaw": shares(acts, 0).round(4).tolist(),
-            "pitch": shares(acts, 1).round(4).tolist(),
-            "pitch_extreme_share": float(shares(acts, 1)[[0, N_CLASSES - 1]].sum()),
+            "pitch": pitch.round(4).tolist(),
+            "pitch_extreme_share": float(pitch[[0, N_CLASSES - 1]].sum()),
             "pitch_flip_share": flips / pairs if pairs else None,
-            "pitch_max_deg": max(float(r["row"]["pitch_max_deg"]) for r in runs),
+            "pitch_max_deg": max(float(row["pitch_max_deg"]) for row in rows),
         }
         for axis, k in (("yaw", 0), ("pitch", 1)):
             tv = [

@@ -280,6 +280,7 @@ def plot_class_histograms(summary: dict, order: list[str], actions, path: Path) 
     expert's histogram: a policy that imitates its teacher has the expert's histograms; a
     porpoising one piles on the ±15° pitch classes."""
     from uivnav.actions import N_CLASSES
+    from uivnav.sim.metrics import PITCH_FLIP_CLASSES
 
     classes = summary.get("classes") or {}
     methods = [m for m in order if m in classes]
@@ -311,8 +312,9 @@ def plot_class_histograms(summary: dict, order: list[str], actions, path: Path) 
                 ax.set_ylabel("share of periods", fontsize=7)
     fig.suptitle(
         "Yaw and pitch classes flown per control period (every site and seed; budget "
-        f"{', '.join(map(str, budgets))} m)\nflips: consecutive periods ≥ 4 pitch classes "
-        "apart; from expert's: total variation to the expert's histogram, per site",
+        f"{', '.join(map(str, budgets))} m)\nflips: consecutive periods "
+        f"≥ {PITCH_FLIP_CLASSES} pitch classes apart; from expert's: total variation to the "
+        "expert's histogram, per site",
         fontsize=8,
     )
     fig.tight_layout(rect=(0, 0, 1, 0.95))

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from uivnav.evaluate.protocol import BUDGET_DIAGONALS, PAPER
+from uivnav.sim.metrics import PITCH_FLIP_CLASSES
 
 # The project's targets for UIVNav's OOI fraction (the paper's average is 1.36× BCD).
 TARGETS = {"oyster": {"bcd": 1.5, "bb": 2.0}, "rock": {"bcd": 1.36}}
@@ -93,7 +94,8 @@ def _classes_section(summary: dict, order: list[str]) -> list[str]:
         "## Yaw and pitch classes flown",
         "",
         "Over every site and seed, per control period: *±15°* the share flown in pitch class 0 "
-        "or 6, *flips* the share of consecutive periods whose pitch classes differ by 4 or more "
+        "or 6, *flips* the share of consecutive periods whose pitch classes differ by "
+        f"{PITCH_FLIP_CLASSES} or more "
         "(porpoising), *max pitch* the largest body pitch; *from expert's* the total variation "
         "between the method's class histogram and the expert's, per site, averaged (0: the same "
         "histogram, 1: disjoint). metrics.csv has `pitch_extreme_share`, `pitch_flip_share` and "
